@@ -1,0 +1,27 @@
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+
+.PHONY: demo test install install-all bench clean
+
+$(BIN)/activate:
+	$(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+
+install: $(BIN)/activate
+	$(BIN)/python -m pip install -q -e .
+
+install-all: $(BIN)/activate
+	$(BIN)/python -m pip install -q -e ".[all]"
+
+demo: install
+	$(BIN)/tvic reproduce --out results/paper
+
+test: install-all
+	$(BIN)/python -m pytest -q -ra
+
+bench: install
+	$(BIN)/python benchmarks/bench_paper2r.py
+
+clean:
+	rm -rf $(VENV) results build src/*.egg-info
