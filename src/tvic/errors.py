@@ -1,0 +1,68 @@
+"""Typed errors raised by tvic.
+
+Every error a user can cause is a subclass of :class:`ValueError` or :class:`TypeError`
+and names the argument, what was expected and what was given.
+"""
+from __future__ import annotations
+
+
+class TvicError(Exception):
+    """Base class of every tvic error."""
+
+
+class ValidationError(TvicError, ValueError):
+    """An argument has the wrong value, shape or is not finite.
+
+    Parameters
+    ----------
+    name : str
+        The argument (or key path) that is wrong.
+    expected : str
+        What was expected, in words.
+    got : object
+        What was given (summarised for arrays).
+    """
+
+    def __init__(self, name: str, expected: str, got: object):
+        self.name = name
+        self.expected = expected
+        self.got = got
+        super().__init__(f"{name}: expected {expected}, got {_summary(got)}")
+
+
+class ArgumentTypeError(TvicError, TypeError):
+    """An argument has the wrong type."""
+
+    def __init__(self, name: str, expected: str, got: object):
+        self.name = name
+        self.expected = expected
+        self.got = got
+        super().__init__(f"{name}: expected {expected}, got {type(got).__name__}")
+
+
+class ConfigError(TvicError, ValueError):
+    """A scenario or configuration is invalid; ``errors`` lists every problem found."""
+
+    def __init__(self, errors: list[str]):
+        self.errors = list(errors)
+        super().__init__("invalid configuration:\n  " + "\n  ".join(self.errors))
+
+
+class MissingDependencyError(TvicError, ImportError):
+    """An optional extra is needed for this feature."""
+
+
+def _summary(x: object) -> str:
+    try:
+        import numpy as np
+
+        if isinstance(x, np.ndarray):
+            if x.size <= 6:
+                return f"array {np.array2string(x, precision=4)} (shape {x.shape})"
+            bad = int(np.size(x) - np.count_nonzero(np.isfinite(x))) if x.dtype.kind in "fc" else 0
+            extra = f", {bad} non-finite" if bad else ""
+            return f"array of shape {x.shape}{extra}"
+    except Exception:  # pragma: no cover - numpy always present
+        pass
+    r = repr(x)
+    return r if len(r) <= 80 else r[:77] + "..."
