@@ -15,7 +15,7 @@ from numba.core.errors import NumbaExperimentalFeatureWarning
 
 warnings.filterwarnings("ignore", category=NumbaExperimentalFeatureWarning)
 
-njit = nb.njit(cache=True, nogil=True, fastmath=False)
+njit = nb.njit(cache=True, error_model="numpy")
 
 _v = types.float64[::1]
 _m = types.float64[:, ::1]

@@ -66,3 +66,7 @@ def _summary(x: object) -> str:
         pass
     r = repr(x)
     return r if len(r) <= 80 else r[:77] + "..."
+
+
+class NumericalError(TvicError, FloatingPointError):
+    """A computation produced a non-finite value (a controller never returns NaN torque)."""

@@ -35,61 +35,23 @@ __all__ = [
 ]
 
 
-def _evaluator():
-    from ._nb import njit
-
-    @njit
-    def _signal_eval(t, breaks, origins, poly, sins, val, d1, d2):
-        seg = 0
-        for b in breaks:
-            if t > b:
-                seg += 1
-        tau = t - origins[seg]
-        nch = poly.shape[1]
-        deg = poly.shape[2]
-        nsin = sins.shape[2]
-        for c in range(nch):
-            p = 0.0
-            dp = 0.0
-            hp = 0.0
-            for k in range(deg - 1, -1, -1):
-                hp = hp * tau + dp
-                dp = dp * tau + p
-                p = p * tau + poly[seg, c, k]
-            dd = 2.0 * hp
-            for j in range(nsin):
-                amp = sins[seg, c, j, 0]
-                if amp != 0.0:
-                    w = sins[seg, c, j, 1]
-                    arg = w * t + sins[seg, c, j, 2]
-                    sn = np.sin(arg)
-                    p += amp * sn
-                    dp += amp * w * np.cos(arg)
-                    dd -= amp * w * w * sn
-            val[c] = p
-            d1[c] = dp
-            d2[c] = dd
-
-    return _signal_eval
-
-
 _EVAL = None
+
+
+def compiled_signal_eval():
+    """The compiled evaluator (:func:`tvic._signal_kernel.signal_eval`), imported lazily so
+    that ``import tvic.profiles`` does not load numba."""
+    global _EVAL
+    if _EVAL is None:
+        from ._signal_kernel import signal_eval as f
+
+        _EVAL = f
+    return _EVAL
 
 
 def signal_eval(t, breaks, origins, poly, sins, val, d1, d2):
     """Evaluate a signal's arrays at ``t`` into ``val``, ``d1``, ``d2`` (compiled)."""
-    global _EVAL
-    if _EVAL is None:
-        _EVAL = _evaluator()
-    _EVAL(t, breaks, origins, poly, sins, val, d1, d2)
-
-
-def compiled_signal_eval():
-    """The compiled evaluator, for use inside other compiled functions."""
-    global _EVAL
-    if _EVAL is None:
-        _EVAL = _evaluator()
-    return _EVAL
+    compiled_signal_eval()(t, breaks, origins, poly, sins, val, d1, d2)
 
 
 @dataclass(frozen=True, eq=False)

@@ -116,7 +116,10 @@ class ManipulatorModel(ABC):
     def forward_dynamics(self, q, dq, tau, rho=None) -> np.ndarray:
         """Joint acceleration ``M^{-1} (tau - C dq - N)``, shape (n_dof,) [rad/s^2]."""
         q, dq, tau = self._q("q", q), self._q("dq", dq), self._q("tau", tau)
-        rho = self._rho(rho)
+        return self._forward_dynamics(q, dq, tau, self._rho(rho))
+
+    def _forward_dynamics(self, q, dq, tau, rho) -> np.ndarray:
+        """``M^{-1}(tau - C dq - N)`` on validated arrays (models may override, e.g. ABA)."""
         return np.linalg.solve(self._mass(q, rho),
                                tau - self._coriolis(q, dq, rho) @ dq - self._gravity(q, rho))
 

@@ -1,0 +1,38 @@
+"""Compiled evaluator of :class:`tvic.profiles.Signal` (the only one; see that module)."""
+import numpy as np
+
+from ._nb import njit
+
+
+@njit
+def signal_eval(t, breaks, origins, poly, sins, val, d1, d2):
+    seg = 0
+    for b in breaks:
+        if t > b:
+            seg += 1
+    tau = t - origins[seg]
+    nch = poly.shape[1]
+    deg = poly.shape[2]
+    nsin = sins.shape[2]
+    for c in range(nch):
+        p = 0.0
+        dp = 0.0
+        hp = 0.0
+        for k in range(deg - 1, -1, -1):
+            hp = hp * tau + dp
+            dp = dp * tau + p
+            p = p * tau + poly[seg, c, k]
+        dd = 2.0 * hp
+        for j in range(nsin):
+            amp = sins[seg, c, j, 0]
+            if amp != 0.0:
+                w = sins[seg, c, j, 1]
+                arg = w * t + sins[seg, c, j, 2]
+                sn = np.sin(arg)
+                p += amp * sn
+                dp += amp * w * np.cos(arg)
+                dd -= amp * w * w * sn
+        val[c] = p
+        d1[c] = dp
+        d2[c] = dd
+

@@ -1,0 +1,24 @@
+"""The ``tvic`` command line. Printing happens here only.
+
+Each subcommand lives in its own module and registers itself on :data:`app`.
+Exit status: 0 success, 1 failed run, 2 bad input (never a traceback for a user error).
+"""
+from __future__ import annotations
+
+import typer
+
+app = typer.Typer(
+    name="tvic",
+    help="Adaptive time-varying impedance control (Liang et al. 2022): reproduce the paper, "
+         "simulate, check stability certificates.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+# subcommand modules register on import
+from . import reproduce  # noqa: E402,F401
+
+
+def main():  # pragma: no cover - entry point
+    app()

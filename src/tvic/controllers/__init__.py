@@ -1,0 +1,362 @@
+r"""Controllers: pure functions of ``(t, q, dq, reference, state)``.
+
+A controller is a frozen dataclass of constant parameters. Calling it,
+
+>>> out = controller(t, q, dq, ref, state)          # doctest: +SKIP
+
+returns a :class:`ControlOutput` with the torque, the derivative of its internal state
+(the adaptive estimate for MRAC; empty otherwise) and diagnostics. A controller never holds
+a simulator, never stores state between calls and never returns a non-finite torque (it
+raises :class:`tvic.errors.NumericalError` instead).
+
+The arithmetic of every law lives once, in :mod:`tvic.controllers._laws`; these classes
+evaluate the model (any :class:`~tvic.models.ManipulatorModel`, Pinocchio included) and
+call those kernels. The compiled loop for analytic models calls the same kernels.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+
+from .. import _validate as V
+from ..errors import NumericalError, ValidationError
+from ..models.base import ManipulatorModel
+from ..profiles import Profile, as_profile
+from . import _laws
+
+__all__ = ["Reference", "ImpedanceTask", "ControlOutput", "MRAC", "ModelBased",
+           "comparison_controller", "CONTROLLERS"]
+
+
+class Reference(NamedTuple):
+    """The task evaluated at one time: desired motion and impedance."""
+
+    qd: np.ndarray      #: desired position, shape (n,) [rad]
+    dqd: np.ndarray     #: desired velocity, shape (n,) [rad/s]
+    ddqd: np.ndarray    #: desired acceleration, shape (n,) [rad/s^2]
+    K: np.ndarray       #: stiffness K(t), shape (n, n) [Nm/rad]
+    dK: np.ndarray      #: K'(t), shape (n, n) [Nm/rad/s]
+    D: np.ndarray | None  #: damping D(t) if the task prescribes one, (n, n) [Nm s/rad]
+
+
+@dataclass(frozen=True, eq=False)
+class ImpedanceTask:
+    """Desired trajectory and target impedance ``H e'' + D(t) e' + K(t) e = tau_e`` (2).
+
+    Parameters
+    ----------
+    trajectory : Profile, shape (n,)
+        Desired joint positions q_d(t) [rad] (exact first and second derivatives).
+    stiffness : Profile or array, shape (n, n)
+        K(t) [Nm/rad], symmetric positive definite.
+    damping : Profile or array, shape (n, n), optional
+        D(t) [Nm s/rad] for the model-based law; the MRAC law with Theorem 2 gains fixes
+        its own damping (32).
+    """
+
+    trajectory: Profile
+    stiffness: Profile
+    damping: Profile | None = None
+
+    def __post_init__(self):
+        if not isinstance(self.trajectory, Profile) or len(self.trajectory.shape) != 1:
+            raise ValidationError("trajectory", "a vector Profile", self.trajectory)
+        n = self.trajectory.shape[0]
+        object.__setattr__(self, "stiffness", as_profile("stiffness", self.stiffness, (n, n)))
+        if self.damping is not None:
+            object.__setattr__(self, "damping", as_profile("damping", self.damping, (n, n)))
+
+    @property
+    def n_dof(self) -> int:
+        return self.trajectory.shape[0]
+
+    @property
+    def breakpoints(self) -> np.ndarray:
+        """Union of the breakpoints of the trajectory, K(t) and D(t) [s]."""
+        parts = [self.trajectory.breakpoints, self.stiffness.breakpoints]
+        if self.damping is not None:
+            parts.append(self.damping.breakpoints)
+        return np.unique(np.concatenate(parts))
+
+    def reference(self, t: float) -> Reference:
+        qd, dqd, ddqd = self.trajectory.evaluate(t)
+        K, dK, _ = self.stiffness.evaluate(t)
+        D = self.damping(t) if self.damping is not None else None
+        return Reference(qd, dqd, ddqd, K, dK, D)
+
+
+class ControlOutput(NamedTuple):
+    """What a controller returns at one instant."""
+
+    tau: np.ndarray            #: torque, shape (n,) [Nm]; with acc_gain: tau0 (see below)
+    dstate: np.ndarray         #: derivative of the controller state, shape (n_state,)
+    acc_gain: np.ndarray | None  #: A in ``tau = tau0 + A q''`` (acceleration feedback), or None
+    s: np.ndarray | None       #: sliding variable s = dq - dqr (MRAC), shape (n,) [rad/s]
+    kd_min_eig: float          #: smallest eigenvalue of sym(K_D) (MRAC) or NaN
+    D: np.ndarray              #: damping of the target closed loop, shape (n, n)
+
+
+def _check_finite(name, x):
+    if not np.all(np.isfinite(x)):
+        raise NumericalError(f"{name} is not finite: {x}")
+    return x
+
+
+@dataclass(frozen=True, eq=False)
+class MRAC:
+    r"""MRAC time-varying impedance controller (paper Theorems 1 and 2).
+
+    Law:
+
+    .. math::
+
+        s = \dot e + \Lambda e,\quad \dot q_r = \dot q_d - \Lambda e,\quad
+        \tau_a = Y(q, \dot q, \dot q_r, \ddot q_r)\hat\rho - K_D s\quad(10),\qquad
+        \dot{\hat\rho} = -\Gamma^{-1} Y^T s\quad(11),
+
+    with the Theorem 2 gains :math:`\Lambda = \gamma M^{-1}`,
+    :math:`K_D = K(t) M/\gamma - C` (27), which make the closed loop
+    :math:`M\ddot e + D(t)\dot e + K(t) e = Y\tilde\rho\ (+\tau_e)`,
+    :math:`D = \gamma I + K(t) M/\gamma` (31), (32) (exact when the
+    :math:`\dot\Lambda` term is dropped; with it the closed loop gains
+    :math:`-M\dot\Lambda e` but Theorem 1's identity becomes exact).
+
+    Theorem 1 (``V = 1/2(s^T M s + rho~^T Gamma rho~)``, ``V' = -s^T K_D s``) needs ``K_D``
+    positive definite; the gains above do not guarantee it for anisotropic K(t) and
+    non-diagonal M. ``kd_min_eig`` in the output reports it at every call.
+
+    Parameters
+    ----------
+    model : ManipulatorModel
+        Model structure whose regressor Y is adapted (parameter count p).
+    gamma : float
+        Theorem 2 coefficient, > 0.
+    Gamma : float or array, shape (p, p)
+        Adaptation weight, symmetric positive definite (a float means ``Gamma I``).
+    gain_rho : array, shape (p,), optional
+        Parameters of the model used in the gains (27): the true ones (the paper's
+        simulation), a nominal guess (the realistic case), or None to use the current
+        estimate rho_hat, guarded by ``mass_floor``.
+    include_lambda_dot : bool
+        Use the exact ``q_r'' = q_d'' - Lambda e' - Lambda' e`` (default) or drop
+        ``Lambda'`` as the proof of Theorem 2 does.
+    force_compensation : bool
+        Law (36): subtract the measured external torque.
+    adapt : bool
+        Integrate (11); False freezes rho_hat.
+    mass_floor : float
+        With estimate-based gains, the smallest eigenvalue enforced on M(q; rho_hat)
+        [kg m^2] (rho_hat(0) = 0 makes it singular).
+    """
+
+    model: ManipulatorModel
+    gamma: float
+    Gamma: np.ndarray
+    gain_rho: np.ndarray | None = None
+    include_lambda_dot: bool = True
+    force_compensation: bool = False
+    adapt: bool = True
+    mass_floor: float = 1e-2
+    name: str = "mrac"
+
+    def __post_init__(self):
+        if not isinstance(self.model, ManipulatorModel):
+            raise ValidationError("model", "a ManipulatorModel", self.model)
+        p = self.model.n_params
+        object.__setattr__(self, "gamma", V.scalar("gamma", self.gamma, positive=True))
+        G = self.Gamma
+        if np.ndim(G) == 0:
+            g = V.scalar("Gamma", G, positive=True)
+            G = g * np.eye(p)
+        object.__setattr__(self, "Gamma", V.spd("Gamma", G, p))
+        if self.gain_rho is not None:
+            object.__setattr__(self, "gain_rho", V.array("gain_rho", self.gain_rho, (p,)))
+        object.__setattr__(self, "mass_floor", V.scalar("mass_floor", self.mass_floor, positive=True))
+        object.__setattr__(self, "_Ginv", np.ascontiguousarray(np.linalg.inv(self.Gamma)))
+
+    @classmethod
+    def paper(cls, model: ManipulatorModel, **kw) -> "MRAC":
+        """Table 2: gamma = 0.04, Gamma = 80 I, gains from the true model."""
+        kw.setdefault("gamma", 0.04)
+        kw.setdefault("Gamma", 80.0)
+        kw.setdefault("gain_rho", model.parameters())
+        return cls(model, **kw)
+
+    @property
+    def n_state(self) -> int:
+        return self.model.n_params
+
+    @property
+    def gains_from_estimate(self) -> bool:
+        return self.gain_rho is None
+
+    def initial_state(self, rho0=None) -> np.ndarray:
+        """rho_hat(0), shape (p,); zeros by default (the paper's Table 1)."""
+        if rho0 is None:
+            return np.zeros(self.model.n_params)
+        return V.array("rho0", rho0, (self.model.n_params,))
+
+    def gain_matrices(self, q, dq, rho_hat):
+        """``(M_g, C_g)`` used in the gains (27)."""
+        rho = rho_hat if self.gain_rho is None else self.gain_rho
+        Mg = np.ascontiguousarray(self.model._mass(q, rho))
+        Cg = np.ascontiguousarray(self.model._coriolis(q, dq, rho))
+        if self.gain_rho is None:
+            _laws.shift_to_floor(Mg, self.mass_floor)
+        return Mg, Cg
+
+    def __call__(self, t, q, dq, ref: Reference, state, tau_e=None) -> ControlOutput:
+        n, p = self.model.n_dof, self.model.n_params
+        q = np.ascontiguousarray(q, dtype=float)
+        dq = np.ascontiguousarray(dq, dtype=float)
+        rho_hat = np.ascontiguousarray(state, dtype=float)
+        Mg, Cg = self.gain_matrices(q, dq, rho_hat)
+        e = q - ref.qd
+        de = dq - ref.dqd
+        Minv, work = np.empty((n, n)), np.empty((n, 2 * n))
+        t1, t2 = np.empty(n), np.empty(n)
+        dqr, ddqr, s = np.empty(n), np.empty(n), np.empty(n)
+        if not _laws.mrac_reference(self.gamma, self.include_lambda_dot, dq, e, de,
+                                    np.ascontiguousarray(ref.dqd), np.ascontiguousarray(ref.ddqd),
+                                    Mg, Cg, Minv, work, t1, t2, dqr, ddqr, s):
+            raise NumericalError("MRAC: the gain model's inertia matrix is singular")
+        Y = np.ascontiguousarray(self.model._regressor(q, dq, dqr, ddqr))
+        KD, tp = np.empty((n, n)), np.empty(p)
+        tau, rho_dot = np.empty(n), np.empty(p)
+        te = np.zeros(n) if tau_e is None else np.ascontiguousarray(tau_e, dtype=float)
+        kdmin = _laws.mrac_output(self.gamma, self.adapt, self.force_compensation,
+                                  np.ascontiguousarray(ref.K), Mg, Cg, Y, rho_hat, s, te,
+                                  self._Ginv, KD, tp, tau, rho_dot)
+        D = np.empty((n, n))
+        _laws.theorem2_damping(self.gamma, np.ascontiguousarray(ref.K), Mg, D)
+        return ControlOutput(_check_finite("MRAC torque", tau), _check_finite("rho_hat'", rho_dot),
+                             None, s, float(kdmin), D)
+
+    def lyapunov(self, q, dq, ref: Reference, state, M_plant, rho_true, out: ControlOutput) -> float:
+        """Theorem 1's V at this instant (needs the plant's M and true rho)."""
+        err = np.ascontiguousarray(state - rho_true)
+        return float(_laws.mrac_lyapunov(out.s, np.ascontiguousarray(M_plant), err, self.Gamma,
+                                         np.empty(len(q)), np.empty(len(err))))
+
+
+@dataclass(frozen=True, eq=False)
+class ModelBased:
+    r"""Model-based time-varying impedance law (4) (Kronander-Billard, Lemma 1).
+
+    .. math::
+
+        \tau_a = \hat M \ddot q_d + \hat C \dot q_d + \hat N + (\hat M - H)\ddot e
+                 + (\hat C - D(t))\dot e - K(t) e ,
+
+    which with an exact model (:math:`\hat\cdot` = true) and ideal acceleration feedback
+    yields the target (2), :math:`H\ddot e + D(t)\dot e + K(t) e = \tau_e`. Stable under
+    the state-independent conditions (3) (see :mod:`tvic.certificates`).
+
+    The acceleration term is returned as ``acc_gain`` ``A = M^ - H``; the simulator solves
+    the algebraic loop exactly (continuous control) or uses the last measured acceleration
+    (sampled control).
+
+    Parameters
+    ----------
+    model : ManipulatorModel
+        Model structure of M^, C^, N^.
+    model_rho : array, shape (p,)
+        Parameters of the law's model (true: Lemma 1; zeros: no model at all).
+    H : array, shape (n, n), optional
+        Constant target inertia, SPD. None means ``H = M^(q)`` (Remark 5, no acceleration
+        feedback needed).
+    damping_gamma : float, optional
+        If set, ``D(t) = gamma I + K(t) M(q; damping_rho) / gamma`` (32); otherwise the
+        task's damping profile is used.
+    damping_rho : array, shape (p,), optional
+        Parameters of M in (32); default ``model_rho``.
+    alpha : float
+        The alpha of conditions (3), used for the logged Lyapunov function of Remark 1.
+    """
+
+    model: ManipulatorModel
+    model_rho: np.ndarray
+    H: np.ndarray | None = None
+    damping_gamma: float | None = None
+    damping_rho: np.ndarray | None = None
+    alpha: float = 1.0
+    name: str = "model_based"
+
+    def __post_init__(self):
+        if not isinstance(self.model, ManipulatorModel):
+            raise ValidationError("model", "a ManipulatorModel", self.model)
+        n, p = self.model.n_dof, self.model.n_params
+        object.__setattr__(self, "model_rho", V.array("model_rho", self.model_rho, (p,)))
+        if self.H is not None:
+            object.__setattr__(self, "H", V.spd("H", self.H, n))
+        if self.damping_gamma is not None:
+            object.__setattr__(self, "damping_gamma",
+                               V.scalar("damping_gamma", self.damping_gamma, positive=True))
+            dr = self.model_rho if self.damping_rho is None else self.damping_rho
+            object.__setattr__(self, "damping_rho", V.array("damping_rho", dr, (p,)))
+        object.__setattr__(self, "alpha", V.scalar("alpha", self.alpha, positive=True))
+
+    @property
+    def n_state(self) -> int:
+        return 0
+
+    def initial_state(self, rho0=None) -> np.ndarray:
+        return np.zeros(0)
+
+    def _damping(self, q, ref: Reference) -> np.ndarray:
+        if self.damping_gamma is not None:
+            D = np.empty((len(q), len(q)))
+            M = np.ascontiguousarray(self.model._mass(q, self.damping_rho))
+            _laws.theorem2_damping(self.damping_gamma, np.ascontiguousarray(ref.K), M, D)
+            return D
+        if ref.D is None:
+            raise ValidationError("task.damping", "a damping profile D(t) (or damping_gamma)", None)
+        return np.ascontiguousarray(ref.D)
+
+    def __call__(self, t, q, dq, ref: Reference, state, tau_e=None) -> ControlOutput:
+        n = self.model.n_dof
+        q = np.ascontiguousarray(q, dtype=float)
+        dq = np.ascontiguousarray(dq, dtype=float)
+        Mh = np.ascontiguousarray(self.model._mass(q, self.model_rho))
+        Ch = np.ascontiguousarray(self.model._coriolis(q, dq, self.model_rho))
+        Nh = np.ascontiguousarray(self.model._gravity(q, self.model_rho))
+        H = Mh if self.H is None else self.H
+        D = self._damping(q, ref)
+        tau0, A = np.empty(n), np.empty((n, n))
+        _laws.model_based_law(q - ref.qd, dq - ref.dqd, np.ascontiguousarray(ref.dqd),
+                              np.ascontiguousarray(ref.ddqd), np.ascontiguousarray(ref.K), D, H,
+                              Mh, Ch, Nh, tau0, A)
+        return ControlOutput(_check_finite("model-based torque", tau0), np.zeros(0),
+                             None if self.H is None else A, None, float("nan"), D)
+
+    def lyapunov(self, q, dq, ref: Reference, state, M_plant, rho_true, out: ControlOutput) -> float:
+        """Remark 1's V with this controller's H (``M^(q)`` when H is None) and alpha."""
+        H = self.H if self.H is not None else np.ascontiguousarray(self.model._mass(q, self.model_rho))
+        return float(_laws.remark1_lyapunov(self.alpha, q - ref.qd, dq - ref.dqd, H,
+                                            np.ascontiguousarray(ref.K), out.D))
+
+
+def comparison_controller(model: ManipulatorModel, gamma: float = 0.04, damping_rho=None,
+                          model_rho=None, alpha: float = 1.0) -> ModelBased:
+    """The paper's comparison controller ("He et al. 2020") as SPEC section 4 reads it.
+
+    Law (4) with ``H = M^``, the damping (32) ``D(t) = gamma I + K(t) M / gamma`` (M from
+    ``damping_rho``, default the model's own, i.e. true, parameters), and the same zero
+    initial parameters as the MRAC controller without adaptation, so that
+    ``tau_a = -D(t) e' - K(t) e``. This is an assumption: the paper gives no details.
+    """
+    p = model.n_params
+    return ModelBased(model, np.zeros(p) if model_rho is None else model_rho, H=None,
+                      damping_gamma=gamma,
+                      damping_rho=model.parameters() if damping_rho is None else damping_rho,
+                      alpha=alpha, name="comparison")
+
+
+#: Registry of controller constructors by name (scenario files refer to these).
+CONTROLLERS = {
+    "mrac": MRAC,
+    "model_based": ModelBased,
+    "comparison": comparison_controller,
+}

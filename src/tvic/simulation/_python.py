@@ -1,0 +1,198 @@
+"""The Python engines: fixed-step RK4 and the adaptive scipy cross-check, for any model.
+
+They call the controller objects, whose arithmetic is the compiled law kernels, so they
+compute exactly what the compiled loop computes (tested), and work with Pinocchio models.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import NumericalError
+from . import _compiled as C
+from .result import SimulationResult
+
+_QIDX = {"q": 0, "dq": 1, "rho_hat": 2, "tau_a": 3}
+
+
+class _Closed:
+    """The closed-loop right-hand side at one instant (plant + controller)."""
+
+    def __init__(self, plant, controller, task, load, plant_params=None):
+        self.plant, self.ctrl, self.task, self.load = plant, controller, task, load
+        self.rho_p = plant.parameters()
+        self.plant_params = plant_params
+        self.n = plant.n_dof
+
+    def at(self, t):
+        """Set the plant's parameters for time ``t`` (a payload picked up mid-run)."""
+        if self.plant_params is not None:
+            self.rho_p = np.ascontiguousarray(self.plant_params(t))
+
+    def control(self, t, q, dq, state):
+        self.at(t)
+        ref = self.task.reference(t)
+        te = self.load(t)
+        out = self.ctrl(t, q, dq, ref, state, tau_e=te)
+        return ref, te, out
+
+    def accel(self, q, dq, tau0, A, te):
+        p = self.plant
+        if A is None:
+            return p._forward_dynamics(q, dq, tau0 + te, self.rho_p)
+        M = p._mass(q, self.rho_p)
+        rhs = tau0 + te - p._coriolis(q, dq, self.rho_p) @ dq - p._gravity(q, self.rho_p)
+        return np.linalg.solve(M - A, rhs)
+
+    def log_row(self, t, q, dq, state, tau_applied, ref, te, out):
+        M = self.plant._mass(q, self.rho_p)
+        V = self.ctrl.lyapunov(q, dq, ref, state, M, self.rho_p, out)
+        return (q, dq, ref.qd, ref.dqd, tau_applied, te, state,
+                out.s if out.s is not None else np.full(self.n, np.nan), V, ref.K, out.D,
+                out.kd_min_eig)
+
+
+def _store(logs, k, row):
+    for arr, val in zip(logs, row):
+        arr[k] = val
+
+
+def _finish(logs, dt, n_kept, p_state, meta, status="ok", message=""):
+    from . import _signals_from_logs
+
+    res = SimulationResult(_signals_from_logs(logs, dt, n_kept, p_state), status, message, meta)
+    return res
+
+
+def _bad(x):
+    idx = np.flatnonzero(~np.isfinite(x))
+    return int(idx[0]) if idx.size else -1
+
+
+def _fail(plant, step, qname, index, dt):
+    from . import failure_message
+
+    return failure_message(C.NONFINITE, step, _QIDX[qname], index, dt, plant.joint_names,
+                           plant.parameter_names)
+
+
+def run_python(plant, controller, task, load, q0, dq0, state0, dt, n_steps, sampled, hold, meta,
+               plant_params=None):
+    from . import _alloc_logs
+
+    cl = _Closed(plant, controller, task, load, plant_params)
+    n, p = plant.n_dof, state0.size
+    logs = _alloc_logs(n_steps + 1, n, max(p, 1))
+    logs = logs[:6] + (np.zeros((n_steps + 1, p)),) + logs[7:]
+    q, dq, st = q0.copy(), dq0.copy(), state0.copy()
+    tau_hold = np.zeros(n)
+    ddq_meas = np.zeros(n)
+
+    def stage(t, q, dq, st):
+        ref, te, out = cl.control(t, q, dq, st)
+        ddq = cl.accel(q, dq, out.tau, out.acc_gain, te)
+        tau = out.tau if out.acc_gain is None else out.tau + out.acc_gain @ ddq
+        return ddq, out.dstate, tau, ref, te, out
+
+    for k in range(n_steps + 1):
+        t = k * dt
+        try:
+            ref, te, out = cl.control(t, q, dq, st)
+            if sampled:
+                if k % hold == 0:
+                    tau_hold = out.tau if out.acc_gain is None else out.tau + out.acc_gain @ ddq_meas
+                tau = tau_hold
+                ddq = plant._forward_dynamics(q, dq, tau + te, cl.rho_p)
+            else:
+                ddq = cl.accel(q, dq, out.tau, out.acc_gain, te)
+                tau = out.tau if out.acc_gain is None else out.tau + out.acc_gain @ ddq
+        except (NumericalError, np.linalg.LinAlgError) as exc:
+            return _finish(logs, dt, k, p, meta, "diverged", f"step {k} (t = {t:.6g} s): {exc}")
+        j = _bad(tau)
+        if j >= 0:
+            return _finish(logs, dt, k, p, meta, "diverged", _fail(plant, k, "tau_a", j, dt))
+        _store(logs, k, cl.log_row(t, q, dq, st, tau, ref, te, out))
+        if k == n_steps:
+            break
+        ddq_meas = ddq
+        try:
+            if sampled:
+                if k % hold == 0:
+                    st = st + hold * dt * out.dstate
+
+                def f(ts, qs, dqs):
+                    cl.at(ts)
+                    return plant._forward_dynamics(qs, dqs, tau_hold + load(ts), cl.rho_p)
+                k1q, k1v = dq, ddq
+                k2q = dq + 0.5 * dt * k1v
+                k2v = f(t + 0.5 * dt, q + 0.5 * dt * k1q, k2q)
+                k3q = dq + 0.5 * dt * k2v
+                k3v = f(t + 0.5 * dt, q + 0.5 * dt * k2q, k3q)
+                k4q = dq + dt * k3v
+                k4v = f(t + dt, q + dt * k3q, k4q)
+            else:
+                k1q, k1v, k1s = dq, ddq, out.dstate
+                h = 0.5 * dt
+                k2q = dq + h * k1v
+                k2v, k2s = stage(t + h, q + h * k1q, k2q, st + h * k1s)[:2]
+                k3q = dq + h * k2v
+                k3v, k3s = stage(t + h, q + h * k2q, k3q, st + h * k2s)[:2]
+                k4q = dq + dt * k3v
+                k4v, k4s = stage(t + dt, q + dt * k3q, k4q, st + dt * k3s)[:2]
+                st = st + dt / 6.0 * (k1s + 2 * k2s + 2 * k3s + k4s)
+        except (NumericalError, np.linalg.LinAlgError) as exc:
+            return _finish(logs, dt, k + 1, p, meta, "diverged",
+                           f"step {k + 1} (t = {(k + 1) * dt:.6g} s): {exc}")
+        q = q + dt / 6.0 * (k1q + 2 * k2q + 2 * k3q + k4q)
+        dq = dq + dt / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
+        for name, x in (("q", q), ("dq", dq), ("rho_hat", st)):
+            j = _bad(x)
+            if j >= 0:
+                return _finish(logs, dt, k + 1, p, meta, "diverged", _fail(plant, k + 1, name, j, dt))
+    return _finish(logs, dt, n_steps + 1, p, meta)
+
+
+def run_scipy(plant, controller, task, load, q0, dq0, state0, dt, n_steps, rtol, atol, meta,
+              plant_params=None):
+    """Adaptive DOP853 between consecutive breakpoints; piecewise definitions evaluated on
+    the open-left interval they hold on (t just after a breakpoint uses the right piece)."""
+    from scipy.integrate import solve_ivp
+
+    from . import _alloc_logs
+
+    cl = _Closed(plant, controller, task, load, plant_params)
+    n, p = plant.n_dof, state0.size
+    T = n_steps * dt
+    grid = np.arange(n_steps + 1) * dt
+    bps = [b for b in meta["breakpoints"] if 0.0 < b < T]
+    edges = [0.0] + bps + [T]
+    X = np.empty((n_steps + 1, 2 * n + p))
+    x = np.concatenate([q0, dq0, state0])
+    X[0] = x
+    for a, b in zip(edges[:-1], edges[1:]):
+        t_left = np.nextafter(a, np.inf)
+
+        def rhs(t, x):
+            te = t_left if t <= a else t
+            q, dq, st = x[:n], x[n:2 * n], x[2 * n:]
+            ref, tau_e, out = cl.control(te, q, dq, st)
+            ddq = cl.accel(q, dq, out.tau, out.acc_gain, tau_e)
+            return np.concatenate([dq, ddq, out.dstate])
+
+        idx = np.flatnonzero((grid > a) & (grid <= b + 1e-12))
+        sol = solve_ivp(rhs, (a, b), x, method="DOP853", rtol=rtol, atol=atol,
+                        t_eval=grid[idx], dense_output=False)
+        if sol.status != 0 or not np.all(np.isfinite(sol.y)):
+            logs = _alloc_logs(1, n, p)
+            return SimulationResult({}, "diverged", f"scipy solver failed on ({a}, {b}]: {sol.message}",
+                                    meta)
+        X[idx] = sol.y.T
+        x = sol.y[:, -1]
+    logs = _alloc_logs(n_steps + 1, n, max(p, 1))
+    logs = logs[:6] + (np.zeros((n_steps + 1, p)),) + logs[7:]
+    for k, t in enumerate(grid):
+        q, dq, st = X[k, :n], X[k, n:2 * n], X[k, 2 * n:]
+        ref, te, out = cl.control(t, q, dq, st)
+        ddq = cl.accel(q, dq, out.tau, out.acc_gain, te)
+        tau = out.tau if out.acc_gain is None else out.tau + out.acc_gain @ ddq
+        _store(logs, k, cl.log_row(t, q, dq, st, tau, ref, te, out))
+    return _finish(logs, dt, n_steps + 1, p, meta)

@@ -1,0 +1,102 @@
+"""Simulation results: arrays (time-first), metadata, status; saved to standard files."""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+#: Units of the logged signals.
+UNITS = {
+    "t": "s", "q": "rad", "dq": "rad/s", "q_d": "rad", "dq_d": "rad/s", "e": "rad",
+    "de": "rad/s", "tau_a": "Nm", "tau_e": "Nm", "rho_hat": "model units", "s": "rad/s",
+    "V": "J", "K": "Nm/rad", "D": "Nm s/rad", "kd_min_eig": "kg m^2 / s (eigenvalue of K_D)",
+}
+DESCRIPTIONS = {
+    "t": "time on the grid t_k = k dt", "q": "joint positions", "dq": "joint velocities",
+    "q_d": "desired positions", "dq_d": "desired velocities", "e": "position error q - q_d",
+    "de": "velocity error", "tau_a": "actuation torque", "tau_e": "external torque",
+    "rho_hat": "parameter estimate", "s": "sliding variable s = dq - dq_r (MRAC)",
+    "V": "Lyapunov function (Theorem 1 for MRAC, Remark 1 for the model-based law)",
+    "K": "stiffness K(t)", "D": "damping of the target closed loop D(t)",
+    "kd_min_eig": "smallest eigenvalue of the symmetric part of K_D (MRAC)",
+}
+
+
+@dataclass
+class SimulationResult:
+    """One closed-loop run.
+
+    Attributes
+    ----------
+    signals : dict of str to ndarray
+        Time-first arrays, ``signals["q"].shape == (n_samples, n_dof)``; see :data:`UNITS`.
+    status : str
+        ``"ok"`` or ``"diverged"`` (the arrays then end at the last finite sample).
+    message : str
+        Human-readable account of a failure ("" when ok).
+    meta : dict
+        Plant, controller, dt, horizon, options and breakpoints (JSON-serialisable).
+    """
+
+    signals: dict
+    status: str = "ok"
+    message: str = ""
+    meta: dict = field(default_factory=dict)
+
+    def __getattr__(self, name):
+        sig = self.__dict__.get("signals")
+        if sig is not None and name in sig:
+            return sig[name]
+        raise AttributeError(name)
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+    @property
+    def n_samples(self) -> int:
+        return int(self.signals["t"].shape[0])
+
+    def metrics(self, window=None, load_window=None) -> dict:
+        """Default metric set (see :func:`tvic.metrics.summary`)."""
+        from ..metrics import summary
+
+        return summary(self, window=window, load_window=load_window)
+
+    def plot(self, out_dir=None, **kw):
+        """Standard figures (see :func:`tvic.plotting.plot_result`)."""
+        from ..plotting import plot_result
+
+        return plot_result(self, out_dir=out_dir, **kw)
+
+    def save(self, directory, name: str = "signals") -> Path:
+        """Write ``<name>.npz`` (arrays, with names, units and descriptions inside) and
+        ``<name>.json`` (status, message, meta) into ``directory``."""
+        d = Path(directory)
+        d.mkdir(parents=True, exist_ok=True)
+        arrays = {k: np.asarray(v) for k, v in self.signals.items()}
+        units = np.array(json.dumps({k: UNITS.get(k, "") for k in arrays}))
+        desc = np.array(json.dumps({k: DESCRIPTIONS.get(k, "") for k in arrays}))
+        np.savez_compressed(d / f"{name}.npz", __units__=units, __descriptions__=desc, **arrays)
+        (d / f"{name}.json").write_text(json.dumps(
+            {"status": self.status, "message": self.message, "meta": self.meta},
+            indent=2, default=_json_default))
+        return d / f"{name}.npz"
+
+    @classmethod
+    def load(cls, directory, name: str = "signals") -> "SimulationResult":
+        d = Path(directory)
+        with np.load(d / f"{name}.npz", allow_pickle=False) as z:
+            signals = {k: z[k] for k in z.files if not k.startswith("__")}
+        info = json.loads((d / f"{name}.json").read_text())
+        return cls(signals, info["status"], info["message"], info["meta"])
+
+
+def _json_default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    return str(o)
