@@ -15,7 +15,13 @@ from numba.core.errors import NumbaExperimentalFeatureWarning
 
 warnings.filterwarnings("ignore", category=NumbaExperimentalFeatureWarning)
 
+#: Functions that allocate (the simulation loops).
 njit = nb.njit(cache=True, error_model="numpy")
+#: Allocation-free kernels (laws, model functions, linear algebra, profile evaluation):
+#: compiled without numba's reference-counting runtime. With it, every array argument of
+#: every call costs two atomic operations; measured here, that made a 2-DOF control step
+#: four times slower. They write into caller-owned buffers and are callable from Python too.
+kernel = nb.njit(cache=True, error_model="numpy", _nrt=False)
 
 _v = types.float64[::1]
 _m = types.float64[:, ::1]
@@ -26,6 +32,8 @@ MASS_SIG = types.void(_v, _v, _m)
 CORIOLIS_SIG = types.void(_v, _v, _v, _m)
 #: ``gravity(q, rho, out_N)``: N(q; rho).
 GRAVITY_SIG = types.void(_v, _v, _v)
+#: ``dynamics(q, dq, rho, out_M, out_C, out_N)``: the three at once (shared trigonometry).
+DYNAMICS_SIG = types.void(_v, _v, _v, _m, _m, _v)
 #: ``regressor(q, dq, w, a, out_Y)``: Y(q, dq, w, a) with Y rho = M a + C(q, dq) w + N.
 REGRESSOR_SIG = types.void(_v, _v, _v, _v, _m)
 
@@ -33,10 +41,10 @@ REGRESSOR_SIG = types.void(_v, _v, _v, _v, _m)
 def model_kernel(sig):
     """Decorator compiling a model kernel eagerly with an explicit signature, so it can be
     passed to compiled loops as a first-class function (one compiled loop for all models)."""
-    return nb.njit(sig, cache=True, nogil=True)
+    return nb.njit(sig, cache=True, error_model="numpy", _nrt=False)
 
 
-@njit
+@kernel
 def solve_into(A, b, x, work):
     """Solve ``A x = b`` by Gaussian elimination with partial pivoting, no allocation.
 
@@ -75,7 +83,7 @@ def solve_into(A, b, x, work):
     return True
 
 
-@njit
+@kernel
 def inv_into(A, out, work):
     """Inverse of a small square matrix by Gauss-Jordan with partial pivoting.
 
@@ -115,7 +123,7 @@ def inv_into(A, out, work):
     return True
 
 
-@njit
+@kernel
 def matvec_into(A, x, out):
     """``out = A @ x`` for C-contiguous ``A`` (m, n)."""
     m, n = A.shape
@@ -126,7 +134,7 @@ def matvec_into(A, x, out):
         out[i] = acc
 
 
-@njit
+@kernel
 def matTvec_into(A, x, out):
     """``out = A.T @ x`` for C-contiguous ``A`` (m, n)."""
     m, n = A.shape
@@ -138,7 +146,7 @@ def matTvec_into(A, x, out):
             out[j] += A[i, j] * xi
 
 
-@njit
+@kernel
 def matmul_into(A, B, out):
     """``out = A @ B`` for small C-contiguous matrices."""
     m, k = A.shape
@@ -151,9 +159,12 @@ def matmul_into(A, B, out):
             out[i, j] = acc
 
 
-@njit
-def sym_min_eig(A):
-    """Smallest eigenvalue of the symmetric part of a square matrix."""
+@kernel
+def sym_min_eig(A, S):
+    """Smallest eigenvalue of the symmetric part of a square matrix.
+
+    Closed form for n <= 2, cyclic Jacobi rotations on the workspace ``S`` (n, n) otherwise.
+    """
     n = A.shape[0]
     if n == 1:
         return A[0, 0]
@@ -162,5 +173,37 @@ def sym_min_eig(A):
         d = A[1, 1]
         b = 0.5 * (A[0, 1] + A[1, 0])
         return 0.5 * (a + d) - np.sqrt(0.25 * (a - d) ** 2 + b * b)
-    S = 0.5 * (A + A.T)
-    return np.linalg.eigvalsh(S)[0]
+    for i in range(n):
+        for j in range(n):
+            S[i, j] = 0.5 * (A[i, j] + A[j, i])
+    for sweep in range(60):
+        off = 0.0
+        for i in range(n):
+            for j in range(i + 1, n):
+                off += S[i, j] * S[i, j]
+        if off < 1e-30:
+            break
+        for p_ in range(n - 1):
+            for q_ in range(p_ + 1, n):
+                apq = S[p_, q_]
+                if abs(apq) < 1e-300:
+                    continue
+                theta = (S[q_, q_] - S[p_, p_]) / (2.0 * apq)
+                t = (1.0 if theta >= 0 else -1.0) / (abs(theta) + np.sqrt(theta * theta + 1.0))
+                c = 1.0 / np.sqrt(t * t + 1.0)
+                sn = t * c
+                for k in range(n):
+                    skp = S[k, p_]
+                    skq = S[k, q_]
+                    S[k, p_] = c * skp - sn * skq
+                    S[k, q_] = sn * skp + c * skq
+                for k in range(n):
+                    spk = S[p_, k]
+                    sqk = S[q_, k]
+                    S[p_, k] = c * spk - sn * sqk
+                    S[q_, k] = sn * spk + c * sqk
+    lam = S[0, 0]
+    for i in range(1, n):
+        if S[i, i] < lam:
+            lam = S[i, i]
+    return lam

@@ -25,6 +25,7 @@ from ..errors import NumericalError, ValidationError
 from ..models.base import ManipulatorModel
 from ..profiles import Profile, as_profile
 from . import _laws
+from .. import _nb
 
 __all__ = ["Reference", "ImpedanceTask", "ControlOutput", "MRAC", "ModelBased",
            "comparison_controller", "CONTROLLERS"]
@@ -204,7 +205,7 @@ class MRAC:
         Mg = np.ascontiguousarray(self.model._mass(q, rho))
         Cg = np.ascontiguousarray(self.model._coriolis(q, dq, rho))
         if self.gain_rho is None:
-            _laws.shift_to_floor(Mg, self.mass_floor)
+            _laws.shift_to_floor(Mg, self.mass_floor, np.empty_like(Mg))
         return Mg, Cg
 
     def __call__(self, t, q, dq, ref: Reference, state, tau_e=None) -> ControlOutput:
@@ -226,9 +227,10 @@ class MRAC:
         KD, tp = np.empty((n, n)), np.empty(p)
         tau, rho_dot = np.empty(n), np.empty(p)
         te = np.zeros(n) if tau_e is None else np.ascontiguousarray(tau_e, dtype=float)
-        kdmin = _laws.mrac_output(self.gamma, self.adapt, self.force_compensation,
+        _laws.mrac_output(self.gamma, self.adapt, self.force_compensation,
                                   np.ascontiguousarray(ref.K), Mg, Cg, Y, rho_hat, s, te,
-                                  self._Ginv, KD, tp, tau, rho_dot)
+                          self._Ginv, KD, tp, tau, rho_dot)
+        kdmin = _nb.sym_min_eig(KD, np.empty_like(KD))
         D = np.empty((n, n))
         _laws.theorem2_damping(self.gamma, np.ascontiguousarray(ref.K), Mg, D)
         return ControlOutput(_check_finite("MRAC torque", tau), _check_finite("rho_hat'", rho_dot),

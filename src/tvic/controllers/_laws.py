@@ -23,10 +23,10 @@ algebraic loop exactly (:func:`model_based_law`).
 """
 from __future__ import annotations
 
-from .._nb import inv_into, matmul_into, matTvec_into, matvec_into, njit, sym_min_eig
+from .._nb import inv_into, matmul_into, matTvec_into, matvec_into, kernel, sym_min_eig
 
 
-@njit
+@kernel
 def mrac_reference(gamma, include_lambda_dot, dq, e, de, dqd, ddqd, Mg, Cg,
                    Minv, work, tmp1, tmp2, dqr, ddqr, s):
     """First half of the MRAC law: reference velocity and acceleration, and ``s``.
@@ -72,7 +72,7 @@ def mrac_reference(gamma, include_lambda_dot, dq, e, de, dqd, ddqd, Mg, Cg,
     return True
 
 
-@njit
+@kernel
 def mrac_output(gamma, adapt, force_comp, K, Mg, Cg, Y, rho_hat, s, tau_e, Ginv,
                 KD, tmp_p, tau, rho_dot):
     """Second half of the MRAC law: ``K_D``, torque (10) or (36) and adaptation (11).
@@ -91,10 +91,8 @@ def mrac_output(gamma, adapt, force_comp, K, Mg, Cg, Y, rho_hat, s, tau_e, Ginv,
         ``Gamma^{-1}``.
     KD, tmp_p, tau, rho_dot : outputs/workspace, shapes (n, n), (p,), (n,), (p,)
 
-    Returns
-    -------
-    float
-        Smallest eigenvalue of the symmetric part of ``K_D`` (Theorem 1 needs it > 0).
+    ``K_D`` is left in ``KD``; Theorem 1 needs its symmetric part positive definite
+    (``tvic._nb.sym_min_eig(KD)``).
     """
     n = s.shape[0]
     p = rho_hat.shape[0]
@@ -118,10 +116,9 @@ def mrac_output(gamma, adapt, force_comp, K, Mg, Cg, Y, rho_hat, s, tau_e, Ginv,
     else:
         for k in range(p):
             rho_dot[k] = 0.0
-    return sym_min_eig(KD)
 
 
-@njit
+@kernel
 def theorem2_damping(gamma, K, M, D):
     """``D = gamma I + K M / gamma`` (paper (32)), written into ``D``."""
     matmul_into(K, M, D)
@@ -132,7 +129,7 @@ def theorem2_damping(gamma, K, M, D):
         D[i, i] += gamma
 
 
-@njit
+@kernel
 def model_based_law(e, de, dqd, ddqd, K, D, H, Mh, Ch, Nh, tau0, A):
     r"""Model-based time-varying impedance law (4), acceleration term kept symbolic.
 
@@ -155,7 +152,7 @@ def model_based_law(e, de, dqd, ddqd, K, D, H, Mh, Ch, Nh, tau0, A):
         tau0[i] = acc
 
 
-@njit
+@kernel
 def mrac_lyapunov(s, M, rho_err, Gamma, tmp_n, tmp_p):
     """Theorem 1's ``V = 1/2 (s^T M s + rho~^T Gamma rho~)`` with ``M`` the plant's."""
     matvec_into(M, s, tmp_n)
@@ -168,7 +165,7 @@ def mrac_lyapunov(s, M, rho_err, Gamma, tmp_n, tmp_p):
     return 0.5 * v
 
 
-@njit
+@kernel
 def remark1_lyapunov(alpha, e, de, H, K, D):
     """Remark 1's ``V = 1/2 z^T H z + 1/2 e^T (K + alpha D - alpha^2 H) e``, ``z = de + alpha e``."""
     n = e.shape[0]
@@ -181,11 +178,12 @@ def remark1_lyapunov(alpha, e, de, H, K, D):
     return 0.5 * v
 
 
-@njit
-def shift_to_floor(M, floor):
+@kernel
+def shift_to_floor(M, floor, work):
     """Guard for the estimate-based gains: if ``lambda_min(M) < floor``, add
-    ``(floor - lambda_min) I`` so that ``M`` is positive definite. Returns the shift."""
-    lam = sym_min_eig(M)
+    ``(floor - lambda_min) I`` so that ``M`` is positive definite. Returns the shift.
+    ``work``: (n, n) workspace."""
+    lam = sym_min_eig(M, work)
     if lam < floor:
         d = floor - lam
         for i in range(M.shape[0]):

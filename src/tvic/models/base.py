@@ -32,6 +32,7 @@ class ModelKernels(NamedTuple):
     coriolis: object
     gravity: object
     regressor: object
+    dynamics: object  #: M, C and N in one call
 
 
 class ManipulatorModel(ABC):

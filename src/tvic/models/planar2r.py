@@ -39,7 +39,7 @@ def planar2r_kernels() -> ModelKernels:
     if _KERNELS is None:
         from . import _planar2r_kernels as k
 
-        _KERNELS = ModelKernels(k.mass, k.coriolis, k.gravity, k.regressor)
+        _KERNELS = ModelKernels(k.mass, k.coriolis, k.gravity, k.regressor, k.dynamics)
     return _KERNELS
 
 

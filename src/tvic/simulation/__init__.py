@@ -151,11 +151,16 @@ def simulate(plant: ManipulatorModel, controller, task: ImpedanceTask, load: Pro
                          control == "sampled", hold, meta)
 
 
-def controller_spec(controller, n: int, p: int):
-    """Pack a controller's constant parameters for the compiled loop."""
+def controller_spec(controller, n: int, p: int, rho_plant=None):
+    """Pack a controller's constant parameters for the compiled loop.
+
+    ``I_SAME`` marks a controller whose model evaluation (gains of MRAC with fixed
+    ``gain_rho``, or the model of law (4)) uses exactly the plant's parameters, so the plant
+    reuses it instead of evaluating the same M, C, N again.
+    """
     from . import _compiled as C
 
-    ci = np.zeros(6, dtype=np.int64)
+    ci = np.zeros(7, dtype=np.int64)
     cf = np.zeros(4)
     eye = np.eye(p)
     if isinstance(controller, MRAC):
@@ -166,6 +171,8 @@ def controller_spec(controller, n: int, p: int):
         cf[C.F_GAMMA] = controller.gamma
         cf[C.F_FLOOR] = controller.mass_floor
         rho_g = np.zeros(p) if controller.gain_rho is None else controller.gain_rho
+        ci[C.I_SAME] = (rho_plant is not None and controller.gain_rho is not None
+                        and np.array_equal(controller.gain_rho, rho_plant))
         return (C.KIND_MRAC, ci, cf, controller._Ginv, controller.Gamma, np.zeros((n, n)),
                 np.ascontiguousarray(rho_g), np.zeros(p))
     ci[C.I_H_MODEL] = controller.H is None
@@ -174,6 +181,7 @@ def controller_spec(controller, n: int, p: int):
     cf[C.F_DGAMMA] = controller.damping_gamma or 0.0
     rho_g = controller.damping_rho if controller.damping_rho is not None else np.zeros(p)
     H = controller.H if controller.H is not None else np.zeros((n, n))
+    ci[C.I_SAME] = rho_plant is not None and np.array_equal(controller.model_rho, rho_plant)
     return (C.KIND_MODEL_BASED, ci, cf, eye, eye, H, np.ascontiguousarray(rho_g),
             np.ascontiguousarray(controller.model_rho))
 
@@ -217,7 +225,8 @@ def _run_compiled(plant, controller, task, load, q0, dq0, state0, dt, n_steps, s
     from . import _compiled as C
 
     n, p = plant.n_dof, plant.n_params
-    kind, ci, cf, Ginv, Gamma, H, rho_g, rho_m = controller_spec(controller, n, p)
+    kind, ci, cf, Ginv, Gamma, H, rho_g, rho_m = controller_spec(controller, n, p,
+                                                                 plant.parameters())
     rho0 = state0 if state0.size == p else np.zeros(p)
     has_D = task.damping is not None
     Dsig = task.damping.signal if has_D else Constant(np.zeros((n, n))).signal
