@@ -1,0 +1,153 @@
+"""The [robot] table: building the plant, its nominal model and a payload schedule.
+
+Robots by name come from a registry: ``"planar2r"`` is the paper's analytic 2R
+(:class:`tvic.models.Planar2R`, compiled kernels, the numbers of :func:`tvic.paper_scenario`);
+every other name and every URDF path goes through :func:`tvic.load_robot` (Pinocchio).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import TvicError
+
+__all__ = ["build_robot", "nominal_parameters", "ANALYTIC_ROBOTS"]
+
+_URDF_ONLY_ROBOT = ("locked_joints", "base_parameters")
+_URDF_ONLY_NOMINAL = ("mass_scale", "inertia_scale", "com_offset", "payload_mass")
+
+
+def _skip():
+    from . import _Skip
+
+    return _Skip()
+
+
+def _planar2r(spec, b):
+    from ..models import Planar2R
+
+    for key in _URDF_ONLY_ROBOT:
+        if getattr(spec, key):
+            b.err(f"robot.{key}: only for URDF robots, not for 'planar2r'")
+    g = 0.0
+    if spec.gravity is not None:
+        if np.ndim(spec.gravity) != 0 or not spec.gravity >= 0:
+            b.err(f"robot.gravity: expected a number >= 0 [m/s^2] (in-plane gravity of the "
+                  f"planar 2R), got {spec.gravity!r}")
+            raise _skip()
+        g = float(spec.gravity)
+    params = spec.parameters.model_dump() if spec.parameters is not None else {}
+    plant = Planar2R(g=g, **params)
+    return plant, {"gravity": g, "parameters": {k: getattr(plant, k) for k in
+                                                ("m1", "m2", "L1", "L2", "Lc1", "Lc2", "I1", "I2")}}
+
+
+#: Robots with analytic models (compiled kernels), by scenario name.
+ANALYTIC_ROBOTS = {"planar2r": _planar2r}
+
+
+def build_robot(spec, b):
+    """``(plant, resolved entries)`` for a validated :class:`~tvic.scenario.schema.RobotSpec`."""
+    if spec.name is not None and spec.name in ANALYTIC_ROBOTS:
+        return ANALYTIC_ROBOTS[spec.name](spec, b)
+    from ..models.robots import load_robot
+
+    if spec.parameters is not None:
+        b.err("robot.parameters: only for 'planar2r' (URDF robots take their inertias from "
+              "the URDF)")
+    opts = {}
+    if spec.locked_joints:
+        opts["locked_joints"] = tuple(spec.locked_joints)
+    if spec.gravity is not None:
+        g = np.asarray(spec.gravity, dtype=float)
+        if g.ndim == 0:
+            g = np.array([0.0, 0.0, -float(g)])
+        if g.shape != (3,):
+            b.err(f"robot.gravity: expected a number g or a 3-vector [m/s^2], got shape {g.shape}")
+            raise _skip()
+        opts["gravity"] = g
+    extra = {}
+    if spec.urdf is not None:
+        path = b.relative_path("robot.urdf", spec.urdf, allow_absolute=True)
+        if path is None:
+            raise _skip()
+        plant = load_robot(path, **opts)
+        extra["urdf"] = str(path)
+    else:
+        plant = load_robot(spec.name, **opts)
+    if spec.base_parameters:
+        b.err("robot.base_parameters: the base-parameter model is not available in this "
+              "version of tvic (tvic.models has no base-parameter reduction yet)")
+        raise _skip()
+    extra["gravity"] = [float(x) for x in plant.gravity_vector]
+    return plant, extra
+
+
+def nominal_parameters(plant, robot_spec, spec, b):
+    """``(nominal rho, plant parameter profile or None)`` from [robot.nominal] and
+    [robot.payload]."""
+    from ..profiles import Constant, Piecewise
+
+    rho = plant.parameters()
+    p = plant.n_params
+    urdf_keys = [k for k in _URDF_ONLY_NOMINAL if getattr(spec, k) is not None]
+    if spec.rho is not None:
+        nominal = b.vector("robot.nominal.rho", spec.rho, p)
+    else:
+        scale = b.vector("robot.nominal.scale", spec.scale, p, positive=True)
+        nominal = rho * scale
+    if urdf_keys:
+        nominal = _urdf_mismatch(plant, nominal, spec, urdf_keys, b)
+    plant_params = None
+    if robot_spec.payload is not None:
+        plant_params = _payload_schedule(plant, robot_spec.payload, b)
+    return nominal, plant_params
+
+
+def _mismatch_module(b, key):
+    try:
+        from ..models import mismatch
+    except ImportError:
+        b.err(f"{key}: model mismatch of URDF inertias needs tvic.models.mismatch, which this "
+              f"version of tvic does not have")
+        raise _skip() from None
+    return mismatch
+
+
+def _urdf_mismatch(plant, nominal, spec, keys, b):
+    if not hasattr(plant, "body_parameters"):
+        b.err(f"robot.nominal.{keys[0]}: only for URDF robots (use scale or rho for "
+              f"'{plant.name}')")
+        raise _skip()
+    mm = _mismatch_module(b, f"robot.nominal.{keys[0]}")
+    kw = {k: getattr(spec, k) for k in keys}
+    if "com_offset" in kw:
+        kw["com_offset"] = b.vector("robot.nominal.com_offset", kw["com_offset"], 3)
+    try:
+        model = mm.nominal_model(plant.with_parameters(nominal), **kw)
+    except TvicError as exc:
+        b.err(f"robot.nominal: {exc}")
+        raise _skip() from None
+    return model.parameters()
+
+
+def _payload_schedule(plant, spec, b):
+    from ..profiles import Constant, Piecewise
+
+    if not hasattr(plant, "body_parameters"):
+        b.err(f"robot.payload: only for URDF robots, not for '{plant.name}'")
+        raise _skip()
+    mm = _mismatch_module(b, "robot.payload")
+    com = b.vector("robot.payload.com", spec.com, 3)
+    try:
+        loaded = mm.with_payload(plant, mass=spec.mass, com=com).parameters()
+    except TvicError as exc:
+        b.err(f"robot.payload: {exc}")
+        raise _skip() from None
+    rho = plant.parameters()
+    if spec.t_release is None:
+        return Piecewise((spec.t_pick,), (Constant(rho), Constant(loaded)))
+    if not spec.t_release > spec.t_pick:
+        b.err(f"robot.payload.t_release: expected a time > t_pick = {spec.t_pick} [s], got "
+              f"{spec.t_release}")
+        raise _skip()
+    return Piecewise((spec.t_pick, spec.t_release), (Constant(rho), Constant(loaded), Constant(rho)))

@@ -1,0 +1,330 @@
+r"""Studies: a scenario's controllers run on the same plant, trajectory and loads.
+
+>>> from tvic.scenario import load_scenario                 # doctest: +SKIP
+>>> study = load_scenario("examples/paper.toml").run()      # doctest: +SKIP
+>>> study.metrics["controllers"]["mrac"]["windows"]["all"]["rmse_e"]   # doctest: +SKIP
+>>> study.save("results/paper"); study.plot("results/paper/figures")   # doctest: +SKIP
+
+Result files written by :meth:`StudyResult.save` (the standard layout):
+
+- ``signals.npz``: every logged signal of every controller, time-first, keys
+  ``"<controller>/<signal>"`` (e.g. ``"mrac/q"``, shape (n_samples, n_dof)), with
+  ``__units__``, ``__descriptions__`` and ``__index__`` (JSON strings) inside;
+- ``metrics.json``: the metrics per controller and window (deterministic: re-running the
+  saved scenario reproduces this file byte for byte);
+- ``scenario.toml``: the resolved scenario (every default explicit, CSV data inlined);
+- ``runs.json``: status, message, metadata and wall time of each run;
+- ``report.md`` with ``figures/*.png``: the controllers overlaid and one metric table.
+
+Metrics (per joint unless stated; over the samples ``t_k = k dt`` in the closed window
+``[t0, t1]``): ``rmse_e`` = sqrt(mean e^2) [rad], ``peak_e`` = max |e| [rad],
+``rmse_tau`` = sqrt(mean tau_a^2) [Nm], ``mean_tau`` = mean tau_a [Nm], ``peak_tau`` =
+max |tau_a| [Nm], ``min_kd_eig`` = min of the smallest eigenvalue of sym(K_D) (MRAC only),
+``n_samples``.
+"""
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .simulation.result import DESCRIPTIONS, UNITS, SimulationResult
+
+__all__ = ["run_study", "StudyResult", "window_metrics", "METRIC_UNITS"]
+
+#: Units of the metrics in metrics.json.
+METRIC_UNITS = {"rmse_e": "rad", "peak_e": "rad", "rmse_tau": "Nm", "mean_tau": "Nm",
+                "peak_tau": "Nm", "min_kd_eig": "kg m^2/s", "n_samples": "-"}
+_FORMAT_VERSION = 1
+
+
+def _window_index(t: np.ndarray, t0: float, t1: float, dt: float) -> slice:
+    k0 = int(math.ceil(t0 / dt - 1e-9))
+    k1 = int(math.floor(t1 / dt + 1e-9))
+    return slice(max(k0, 0), min(k1 + 1, t.shape[0]))
+
+
+def _jsonable(x):
+    if isinstance(x, np.ndarray):
+        return [_jsonable(v) for v in x.tolist()]
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (float, np.floating)):
+        x = float(x)
+        return x if math.isfinite(x) else None
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    return x
+
+
+def window_metrics(result: SimulationResult, t0: float, t1: float) -> dict:
+    """Metrics of one run over the closed window ``[t0, t1]`` [s] (see module docstring).
+
+    Samples are the grid points ``t_k = k dt`` with ``t0 <= t_k <= t1`` (to 1e-9 dt). A
+    diverged run contributes the samples it has.
+    """
+    sig = result.signals
+    dt = float(result.meta.get("dt", sig["t"][1] - sig["t"][0] if sig["t"].size > 1 else 1.0))
+    w = _window_index(sig["t"], t0, t1, dt)
+    e, tau = sig["e"][w], sig["tau_a"][w]
+    n = e.shape[0]
+    out = {"n_samples": int(n)}
+    if n == 0:
+        nd = sig["e"].shape[1]
+        nan = np.full(nd, np.nan)
+        out.update(rmse_e=nan, peak_e=nan, rmse_tau=nan, mean_tau=nan, peak_tau=nan)
+    else:
+        out.update(rmse_e=np.sqrt(np.mean(e**2, axis=0)), peak_e=np.max(np.abs(e), axis=0),
+                   rmse_tau=np.sqrt(np.mean(tau**2, axis=0)), mean_tau=np.mean(tau, axis=0),
+                   peak_tau=np.max(np.abs(tau), axis=0))
+    kd = sig["kd_min_eig"][w]
+    out["min_kd_eig"] = float(np.min(kd)) if kd.size and np.all(np.isfinite(kd)) else float("nan")
+    return {k: _jsonable(v) for k, v in out.items()}
+
+
+def _compute_metrics(name, results, windows) -> dict:
+    return {
+        "format": _FORMAT_VERSION,
+        "scenario": name,
+        "units": METRIC_UNITS,
+        "windows": {w: [t0, t1] for w, t0, t1 in windows},
+        "controllers": {
+            label: {
+                "status": r.status,
+                "message": r.message,
+                "final_rho_hat": _jsonable(r.signals["rho_hat"][-1]) if r.signals["rho_hat"].size
+                else [],
+                "windows": {w: window_metrics(r, t0, t1) for w, t0, t1 in windows},
+            } for label, r in results.items()},
+    }
+
+
+def run_study(scenario, progress=None) -> "StudyResult":
+    """Run every controller of ``scenario`` on the same plant, task, load and initial state.
+
+    Parameters
+    ----------
+    scenario : tvic.scenario.Scenario
+    progress : callable, optional
+        Called as ``progress(event, label, index, total)`` with event ``"start"`` before
+        and ``"done"`` after each run (the CLI's progress bar).
+
+    Returns
+    -------
+    StudyResult
+    """
+    from .simulation import simulate
+
+    results, walls = {}, {}
+    labels = list(scenario.controllers)
+    total = len(labels)
+    rng_state = np.random.get_state()
+    try:
+        for i, label in enumerate(labels):
+            ctrl = scenario.controllers[label]
+            if progress is not None:
+                progress("start", label, i, total)
+            np.random.seed(scenario.seed)
+            t0 = time.perf_counter()
+            res = simulate(scenario.plant, ctrl, scenario.task, scenario.load,
+                           q0=scenario.q0, dq0=scenario.dq0, rho0=scenario.rho0.get(label),
+                           plant_params=scenario.plant_params,
+                           **{k: v for k, v in scenario.sim.items() if v is not None})
+            walls[label] = time.perf_counter() - t0
+            res.meta["label"] = label
+            results[label] = res
+            if progress is not None:
+                progress("done", label, i, total)
+    finally:
+        np.random.set_state(rng_state)
+    metrics = _compute_metrics(scenario.name, results, scenario.windows)
+    return StudyResult(name=scenario.name, description=scenario.description, results=results,
+                       metrics=metrics, scenario=scenario.resolved,
+                       log_signals=tuple(scenario.log_signals), log_every=scenario.log_every,
+                       wall_time=walls)
+
+
+@dataclass
+class StudyResult:
+    """The runs of one scenario.
+
+    Attributes
+    ----------
+    name, description : str
+    results : dict of str to SimulationResult
+        One run per controller label (full-resolution arrays, or what the result file
+        kept after :meth:`load`).
+    metrics : dict
+        The content of metrics.json.
+    scenario : dict
+        The resolved scenario (re-runs to the same metrics).
+    log_signals : tuple of str
+        Signals written by :meth:`save`.
+    log_every : int
+        Decimation of the written signals.
+    wall_time : dict of str to float
+        Seconds per run (not part of metrics.json).
+    """
+
+    name: str
+    description: str
+    results: dict
+    metrics: dict
+    scenario: dict
+    log_signals: tuple = tuple(UNITS)
+    log_every: int = 1
+    wall_time: dict = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        """All runs finished without diverging."""
+        return all(r.ok for r in self.results.values())
+
+    @property
+    def labels(self) -> list:
+        return list(self.results)
+
+    def __getitem__(self, label) -> SimulationResult:
+        return self.results[label]
+
+    def metric_rows(self):
+        """``(controller, window, status, {metric: per-joint list})`` for tables."""
+        rows = []
+        for label, c in self.metrics["controllers"].items():
+            for w, m in c["windows"].items():
+                rows.append((label, w, c["status"], m))
+        return rows
+
+    # -- files -----------------------------------------------------------------------
+    def save(self, directory, figures: bool = True) -> Path:
+        """Write the standard result files (module docstring) into ``directory``."""
+        from .scenario.tomlw import dumps
+
+        d = Path(directory)
+        d.mkdir(parents=True, exist_ok=True)
+        arrays, index = {}, {}
+        for label, r in self.results.items():
+            names = [s for s in self.log_signals if s in r.signals]
+            index[label] = names
+            for s in names:
+                arrays[f"{label}/{s}"] = np.ascontiguousarray(r.signals[s][:: self.log_every])
+        used = sorted({s for v in index.values() for s in v})
+        np.savez_compressed(
+            d / "signals.npz",
+            __units__=np.array(json.dumps({s: UNITS.get(s, "") for s in used})),
+            __descriptions__=np.array(json.dumps({s: DESCRIPTIONS.get(s, "") for s in used})),
+            __index__=np.array(json.dumps({"controllers": index, "every": self.log_every,
+                                           "layout": "time-first: (n_samples, ...)"})),
+            **arrays)
+        (d / "metrics.json").write_text(json.dumps(self.metrics, indent=2) + "\n")
+        (d / "scenario.toml").write_text(dumps(self.scenario, comment=(
+            f"Resolved tvic scenario '{self.name}' (every default explicit, CSV data inlined).\n"
+            "Re-run with: tvic simulate scenario.toml")))
+        runs = {label: {"status": r.status, "message": r.message, "meta": r.meta,
+                        "wall_time_s": self.wall_time.get(label)}
+                for label, r in self.results.items()}
+        (d / "runs.json").write_text(json.dumps(runs, indent=2, default=_json_default) + "\n")
+        figs = self.plot(d / "figures") if figures else []
+        (d / "report.md").write_text(self.report(figs, d))
+        return d
+
+    @classmethod
+    def load(cls, directory) -> "StudyResult":
+        """Read what :meth:`save` wrote (the arrays as saved: logged signals, decimated)."""
+        import tomllib
+
+        d = Path(directory)
+        metrics = json.loads((d / "metrics.json").read_text())
+        runs = json.loads((d / "runs.json").read_text())
+        scenario = tomllib.loads((d / "scenario.toml").read_text())
+        results = {}
+        with np.load(d / "signals.npz", allow_pickle=False) as z:
+            index = json.loads(str(z["__index__"]))
+            for label, names in index["controllers"].items():
+                info = runs.get(label, {})
+                sig = {s: z[f"{label}/{s}"] for s in names}
+                results[label] = SimulationResult(sig, info.get("status", "ok"),
+                                                  info.get("message", ""), info.get("meta", {}))
+        log = scenario.get("log", {})
+        signals = tuple(dict.fromkeys(s for v in index["controllers"].values() for s in v))
+        return cls(name=metrics.get("scenario", d.name),
+                   description=scenario.get("scenario", {}).get("description", ""),
+                   results=results, metrics=metrics, scenario=scenario, log_signals=signals,
+                   log_every=int(index.get("every", log.get("every", 1))),
+                   wall_time={k: v.get("wall_time_s") for k, v in runs.items()})
+
+    # -- figures and report ------------------------------------------------------------
+    def plot(self, out_dir=None, fmt: str = "png") -> list:
+        """Figures with the controllers overlaid: positions vs desired, errors, torques,
+        parameter estimates, K(t), Lyapunov functions. Returns the written paths when
+        ``out_dir`` is given, else the matplotlib figures."""
+        from ._study_plots import study_figures
+
+        return study_figures(self, out_dir, fmt)
+
+    def report(self, figures=(), directory=None) -> str:
+        """report.md: scenario, runs, one metric table, figures."""
+        lines = [f"# {self.name}", ""]
+        if self.description:
+            lines += [self.description.strip(), ""]
+        rob = self.scenario.get("robot", {})
+        sim = self.scenario.get("simulation", {})
+        lines += ["## Set-up", "",
+                  f"- robot: {rob.get('name') or rob.get('urdf')}",
+                  f"- horizon {sim.get('horizon')} s, dt {sim.get('dt')} s, control "
+                  f"{sim.get('control')}, method {sim.get('method')}",
+                  "- controllers (same plant, trajectory, loads and initial state):"]
+        for c in self.scenario.get("controllers", []):
+            opts = ", ".join(f"{k}={v}" for k, v in c.items() if k not in ("label", "type"))
+            lines.append(f"  - **{c['label']}** ({c['type']}): {opts}")
+        lines += ["", "Resolved scenario: `scenario.toml` (re-run: `tvic simulate scenario.toml`)."
+                  , "", "## Runs", ""]
+        for label, c in self.metrics["controllers"].items():
+            wt = self.wall_time.get(label)
+            extra = f", {wt:.2f} s wall time" if wt is not None else ""
+            lines.append(f"- {label}: {c['status']}{extra}"
+                         + (f" ({c['message']})" if c["message"] else ""))
+        lines += ["", "## Metrics", "", metric_table_markdown(self.metrics), ""]
+        if figures:
+            lines += ["## Figures", ""]
+            for f in figures:
+                p = Path(f)
+                rel = p.relative_to(directory) if directory is not None and \
+                    p.is_relative_to(directory) else p
+                lines += [f"![{p.stem}]({rel.as_posix()})", ""]
+        return "\n".join(lines) + "\n"
+
+
+def _fmt_vec(v, digits=4):
+    if v is None:
+        return "-"
+    if isinstance(v, list):
+        return "(" + ", ".join("-" if x is None else f"{x:.{digits}g}" for x in v) + ")"
+    return f"{v:.{digits}g}"
+
+
+def metric_table_markdown(metrics: dict) -> str:
+    """One markdown table: a row per (controller, window), per-joint metrics in columns."""
+    cols = ["rmse_e", "peak_e", "rmse_tau", "mean_tau", "peak_tau", "min_kd_eig"]
+    head = "| controller | window [s] | status | " + " | ".join(
+        f"{c} [{METRIC_UNITS[c]}]" for c in cols) + " |"
+    sep = "|" + "---|" * (len(cols) + 3)
+    rows = [head, sep]
+    for label, c in metrics["controllers"].items():
+        for w, m in c["windows"].items():
+            t0, t1 = metrics["windows"][w]
+            rows.append(f"| {label} | {w} [{t0:g}, {t1:g}] | {c['status']} | "
+                        + " | ".join(_fmt_vec(m.get(k)) for k in cols) + " |")
+    return "\n".join(rows)
+
+
+def _json_default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    return str(o)
