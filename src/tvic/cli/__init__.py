@@ -16,6 +16,18 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 
+@app.callback()
+def _root(
+    version: bool = typer.Option(False, "--version", help="Print the version and exit.", is_eager=True),
+):
+    """Adaptive time-varying impedance control (Liang et al. 2022)."""
+    if version:
+        from .. import __version__
+
+        typer.echo(__version__)
+        raise typer.Exit(0)
+
+
 # subcommand modules register on import
 from . import reproduce  # noqa: E402,F401
 

@@ -125,6 +125,7 @@ def simulate(plant: ManipulatorModel, controller, task: ImpedanceTask, load: Pro
         "breakpoints": np.unique(np.concatenate([task.breakpoints, load.breakpoints])).tolist(),
         "rho_true": plant.parameters().tolist(),
         "parameter_names": plant.parameter_names,
+        "gamma": getattr(controller, "gamma", None) or getattr(controller, "damping_gamma", None),
     }
     if method == "scipy":
         if control != "continuous":
