@@ -106,21 +106,80 @@ def _lyapunov(study):
     return fig
 
 
-FIGURES = {
-    "positions": lambda s: _per_joint(s, "q", "q [rad]", "joint positions (dashed: desired)",
-                                      desired="q_d"),
-    "errors": lambda s: _per_joint(s, "e", "e [rad]", "position errors e = q - q_d"),
-    "torques": lambda s: _per_joint(s, "tau_a", "tau_a [Nm]", "actuation torques"),
-    "estimates": _estimates,
-    "stiffness": _stiffness,
-    "lyapunov": _lyapunov,
-}
+def _load_spans(study):
+    """Time intervals where tau_e != 0 (shaded in the figures)."""
+    r = next((r for r in study.results.values() if "tau_e" in r.signals), None)
+    if r is None:
+        return []
+    on = np.any(r.signals["tau_e"] != 0.0, axis=1)
+    t = r.signals["t"]
+    spans, k = [], 0
+    while k < on.size:
+        if on[k]:
+            j = k
+            while j + 1 < on.size and on[j + 1]:
+                j += 1
+            spans.append((float(t[k]), float(t[j])))
+            k = j + 1
+        else:
+            k += 1
+    return spans
+
+
+def _with(study, *keys):
+    return {k: r for k, r in study.results.items() if all(x in r.signals for x in keys)}
+
+
+def _lead(name):
+    """Figures from :mod:`tvic.plotting` (controllers overlaid, load windows shaded)."""
+    from . import plotting as P
+
+    def positions(s):
+        rs = _with(s, "t", "q", "q_d")
+        return P.fig_positions(rs, title="Joint positions (dashed: desired)",
+                               spans=_load_spans(s)) if rs else None
+
+    def signal(key, ylabel, title):
+        def make(s):
+            rs = _with(s, "t", key)
+            return P.fig_signal(rs, key, ylabel, title, spans=_load_spans(s)) if rs else None
+        return make
+
+    def lyapunov(s):
+        rs = _with(s, "t", "V", "kd_min_eig")
+        return P.fig_lyapunov(rs, spans=_load_spans(s)) if rs else None
+
+    return {"positions": positions,
+            "errors": signal("e", "e [rad]", "Joint position errors e = q - q_d"),
+            "torques": signal("tau_a", r"$\tau_a$ [Nm]", "Actuation torques"),
+            "lyapunov": lyapunov}[name]
+
+
+def _figures():
+    try:
+        from . import plotting  # noqa: F401
+
+        lead = {k: _lead(k) for k in ("positions", "errors", "torques", "lyapunov")}
+    except ImportError:  # pragma: no cover - plotting ships with tvic
+        lead = {}
+    own = {
+        "positions": lambda s: _per_joint(s, "q", "q [rad]", "joint positions (dashed: desired)",
+                                          desired="q_d"),
+        "errors": lambda s: _per_joint(s, "e", "e [rad]", "position errors e = q - q_d"),
+        "torques": lambda s: _per_joint(s, "tau_a", "tau_a [Nm]", "actuation torques"),
+        "lyapunov": _lyapunov,
+    }
+    out = {k: lead.get(k, own[k]) for k in ("positions", "errors", "torques")}
+    out["estimates"] = _estimates
+    out["stiffness"] = _stiffness
+    out["lyapunov"] = lead.get("lyapunov", own["lyapunov"])
+    return out
 
 
 def study_figures(study, out_dir=None, fmt: str = "png"):
     plt = _plt()
     figs, paths = {}, []
-    for name, make in FIGURES.items():
+    for name, make in _figures().items():
         fig = make(study)
         if fig is not None:
             figs[name] = fig

@@ -20,7 +20,9 @@ Metrics (per joint unless stated; over the samples ``t_k = k dt`` in the closed 
 ``[t0, t1]``): ``rmse_e`` = sqrt(mean e^2) [rad], ``peak_e`` = max |e| [rad],
 ``rmse_tau`` = sqrt(mean tau_a^2) [Nm], ``mean_tau`` = mean tau_a [Nm], ``peak_tau`` =
 max |tau_a| [Nm], ``min_kd_eig`` = min of the smallest eigenvalue of sym(K_D) (MRAC only),
-``n_samples``.
+``max_V_rise`` = the largest rise of the logged Lyapunov function between consecutive samples
+while tau_e = 0 and no breakpoint intervenes [J] (:func:`tvic.metrics.lyapunov_increase`;
+negative when V never rises), ``n_samples``. RMSE, peak and mean use :mod:`tvic.metrics`.
 """
 from __future__ import annotations
 
@@ -38,7 +40,7 @@ __all__ = ["run_study", "StudyResult", "window_metrics", "METRIC_UNITS"]
 
 #: Units of the metrics in metrics.json.
 METRIC_UNITS = {"rmse_e": "rad", "peak_e": "rad", "rmse_tau": "Nm", "mean_tau": "Nm",
-                "peak_tau": "Nm", "min_kd_eig": "kg m^2/s", "n_samples": "-"}
+                "peak_tau": "Nm", "min_kd_eig": "kg m^2/s", "max_V_rise": "J", "n_samples": "-"}
 _FORMAT_VERSION = 1
 
 
@@ -70,19 +72,26 @@ def window_metrics(result: SimulationResult, t0: float, t1: float) -> dict:
     sig = result.signals
     dt = float(result.meta.get("dt", sig["t"][1] - sig["t"][0] if sig["t"].size > 1 else 1.0))
     w = _window_index(sig["t"], t0, t1, dt)
-    e, tau = sig["e"][w], sig["tau_a"][w]
-    n = e.shape[0]
-    out = {"n_samples": int(n)}
+    from . import metrics as M
+
+    mask = np.zeros(sig["t"].shape[0], dtype=bool)
+    mask[w] = True
+    n = int(mask.sum())
+    out = {"n_samples": n}
     if n == 0:
-        nd = sig["e"].shape[1]
-        nan = np.full(nd, np.nan)
+        nan = np.full(sig["e"].shape[1], np.nan)
         out.update(rmse_e=nan, peak_e=nan, rmse_tau=nan, mean_tau=nan, peak_tau=nan)
     else:
-        out.update(rmse_e=np.sqrt(np.mean(e**2, axis=0)), peak_e=np.max(np.abs(e), axis=0),
-                   rmse_tau=np.sqrt(np.mean(tau**2, axis=0)), mean_tau=np.mean(tau, axis=0),
-                   peak_tau=np.max(np.abs(tau), axis=0))
+        out.update(rmse_e=M.rmse(sig["e"], mask), peak_e=M.peak(sig["e"], mask),
+                   rmse_tau=M.rmse(sig["tau_a"], mask), mean_tau=M.window_mean(sig["tau_a"], mask),
+                   peak_tau=M.peak(sig["tau_a"], mask))
     kd = sig["kd_min_eig"][w]
     out["min_kd_eig"] = float(np.min(kd)) if kd.size and np.all(np.isfinite(kd)) else float("nan")
+    rise = float("nan")
+    if n >= 2:
+        rise, _ = M.lyapunov_increase(sig["t"][w], sig["V"][w], sig["tau_e"][w],
+                                      result.meta.get("breakpoints", []))
+    out["max_V_rise"] = rise
     return {k: _jsonable(v) for k, v in out.items()}
 
 
@@ -309,7 +318,7 @@ def _fmt_vec(v, digits=4):
 
 def metric_table_markdown(metrics: dict) -> str:
     """One markdown table: a row per (controller, window), per-joint metrics in columns."""
-    cols = ["rmse_e", "peak_e", "rmse_tau", "mean_tau", "peak_tau", "min_kd_eig"]
+    cols = ["rmse_e", "peak_e", "rmse_tau", "mean_tau", "peak_tau", "min_kd_eig", "max_V_rise"]
     head = "| controller | window [s] | status | " + " | ".join(
         f"{c} [{METRIC_UNITS[c]}]" for c in cols) + " |"
     sep = "|" + "---|" * (len(cols) + 3)

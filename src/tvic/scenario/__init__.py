@@ -210,6 +210,23 @@ def _validate_section(name, value, errors):
         return None
 
 
+def _lenient(name, value):
+    """The section validated without its offending keys (already reported), so that the
+    checks needing it (the robot's dimensions) can still run; None if that fails too."""
+    try:
+        _ADAPTERS[name].validate_python(value)
+    except PydanticValidationError as exc:
+        bad = {e["loc"][0] for e in exc.errors() if e["loc"]}
+    else:  # pragma: no cover - only called after a failure
+        return None
+    if bad & {"name", "urdf"} or not bad:
+        return None
+    try:
+        return _ADAPTERS[name].validate_python({k: v for k, v in value.items() if k not in bad})
+    except PydanticValidationError:
+        return None
+
+
 def _depth(x, d=0) -> int:
     if d > 64:
         return d
@@ -450,7 +467,19 @@ def parse_scenario(raw: dict, base_dir=None, default_name: str = "scenario",
                 sign = _SIGN.validate_python(value.pop("sign"))
             except PydanticValidationError as exc:
                 errors.append(_format(exc.errors()[0] | {"loc": ("sign",)}, "load", S.LoadSign))
+        if name == "controllers" and isinstance(value, list) and 0 < len(value) <= S.MAX_CONTROLLERS:
+            # item by item, so that one bad controller does not hide the others' problems
+            items = []
+            for i, item in enumerate(value):
+                sub = []
+                v = _validate_section("controllers", [item], sub)
+                errors.extend(e.replace("controllers[0]", f"controllers[{i}]", 1) for e in sub)
+                items.extend(v or [])
+            parts[name] = items if len(items) == len(value) else (items or None)
+            continue
         parts[name] = _validate_section(name, value, errors)
+        if parts[name] is None and name == "robot" and isinstance(value, dict):
+            parts[name] = _lenient(name, value)
     b = _Builder(parts, sign, Path(base_dir) if base_dir is not None else None, errors,
                  default_name, seed)
     sc = b.build(source)
