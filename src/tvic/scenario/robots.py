@@ -13,7 +13,7 @@ from ..errors import TvicError
 __all__ = ["build_robot", "nominal_parameters", "ANALYTIC_ROBOTS"]
 
 _URDF_ONLY_ROBOT = ("locked_joints", "base_parameters")
-_URDF_ONLY_NOMINAL = ("mass_scale", "inertia_scale", "com_offset", "payload_mass")
+_INERTIA_NOMINAL = ("mass_scale", "inertia_scale", "com_offset", "payload_mass")
 
 
 def _skip():
@@ -75,55 +75,51 @@ def build_robot(spec, b):
     else:
         plant = load_robot(spec.name, **opts)
     if spec.base_parameters:
-        b.err("robot.base_parameters: the base-parameter model is not available in this "
-              "version of tvic (tvic.models has no base-parameter reduction yet)")
-        raise _skip()
+        from ..models.base_params import BaseParameterModel, base_parameters
+
+        plant = BaseParameterModel(plant, base_parameters(plant, seed=b.seed))
     extra["gravity"] = [float(x) for x in plant.gravity_vector]
     return plant, extra
 
 
 def nominal_parameters(plant, robot_spec, spec, b):
     """``(nominal rho, plant parameter profile or None)`` from [robot.nominal] and
-    [robot.payload]."""
-    from ..profiles import Constant, Piecewise
-
+    [robot.payload] (:mod:`tvic.models.mismatch` for inertia-level mismatch and payloads)."""
     rho = plant.parameters()
     p = plant.n_params
-    urdf_keys = [k for k in _URDF_ONLY_NOMINAL if getattr(spec, k) is not None]
     if spec.rho is not None:
         nominal = b.vector("robot.nominal.rho", spec.rho, p)
     else:
         scale = b.vector("robot.nominal.scale", spec.scale, p, positive=True)
         nominal = rho * scale
-    if urdf_keys:
-        nominal = _urdf_mismatch(plant, nominal, spec, urdf_keys, b)
+    keys = [k for k in _INERTIA_NOMINAL if getattr(spec, k) is not None]
+    if keys:
+        nominal = _inertia_mismatch(plant, nominal, spec, keys, b)
     plant_params = None
     if robot_spec.payload is not None:
         plant_params = _payload_schedule(plant, robot_spec.payload, b)
     return nominal, plant_params
 
 
-def _mismatch_module(b, key):
-    try:
-        from ..models import mismatch
-    except ImportError:
-        b.err(f"{key}: model mismatch of URDF inertias needs tvic.models.mismatch, which this "
-              f"version of tvic does not have")
-        raise _skip() from None
-    return mismatch
+def _inertia_mismatch(plant, nominal, spec, keys, b):
+    from ..models import mismatch as mm
 
-
-def _urdf_mismatch(plant, nominal, spec, keys, b):
-    if not hasattr(plant, "body_parameters"):
-        b.err(f"robot.nominal.{keys[0]}: only for URDF robots (use scale or rho for "
-              f"'{plant.name}')")
-        raise _skip()
-    mm = _mismatch_module(b, f"robot.nominal.{keys[0]}")
-    kw = {k: getattr(spec, k) for k in keys}
-    if "com_offset" in kw:
-        kw["com_offset"] = b.vector("robot.nominal.com_offset", kw["com_offset"], 3)
+    model = plant
+    if not np.array_equal(nominal, plant.parameters()):
+        if not hasattr(plant, "with_parameters"):
+            b.err(f"robot.nominal: {', '.join(keys)} cannot be combined with scale or rho for "
+                  f"'{plant.name}'")
+            raise _skip()
+        model = plant.with_parameters(nominal)
     try:
-        model = mm.nominal_model(plant.with_parameters(nominal), **kw)
+        if any(getattr(spec, k) is not None for k in ("mass_scale", "inertia_scale", "com_offset")):
+            com = None
+            if spec.com_offset is not None:
+                com = np.asarray(spec.com_offset, dtype=float)
+            model = mm.perturbed(model, mass_scale=1.0 if spec.mass_scale is None else spec.mass_scale,
+                                 inertia_scale=spec.inertia_scale, com_offset=com)
+        if spec.payload_mass:
+            model = mm.with_payload(model, spec.payload_mass)
     except TvicError as exc:
         b.err(f"robot.nominal: {exc}")
         raise _skip() from None
@@ -131,23 +127,17 @@ def _urdf_mismatch(plant, nominal, spec, keys, b):
 
 
 def _payload_schedule(plant, spec, b):
-    from ..profiles import Constant, Piecewise
+    from ..models import mismatch as mm
 
-    if not hasattr(plant, "body_parameters"):
-        b.err(f"robot.payload: only for URDF robots, not for '{plant.name}'")
-        raise _skip()
-    mm = _mismatch_module(b, "robot.payload")
     com = b.vector("robot.payload.com", spec.com, 3)
-    try:
-        loaded = mm.with_payload(plant, mass=spec.mass, com=com).parameters()
-    except TvicError as exc:
-        b.err(f"robot.payload: {exc}")
-        raise _skip() from None
-    rho = plant.parameters()
-    if spec.t_release is None:
-        return Piecewise((spec.t_pick,), (Constant(rho), Constant(loaded)))
-    if not spec.t_release > spec.t_pick:
+    if spec.t_release is not None and not spec.t_release > spec.t_pick:
         b.err(f"robot.payload.t_release: expected a time > t_pick = {spec.t_pick} [s], got "
               f"{spec.t_release}")
         raise _skip()
-    return Piecewise((spec.t_pick, spec.t_release), (Constant(rho), Constant(loaded), Constant(rho)))
+    try:
+        return mm.payload_schedule(plant, spec.mass, spec.t_pick,
+                                   np.inf if spec.t_release is None else spec.t_release,
+                                   com)  # 5th argument: payload centre of mass, tool frame
+    except TvicError as exc:
+        b.err(f"robot.payload: {exc}")
+        raise _skip() from None

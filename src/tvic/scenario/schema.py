@@ -222,22 +222,22 @@ class NominalSpec(_Strict):
                          "per parameter) [-]; exact for any model since dynamics are linear in rho")
     rho: Optional[Array] = Field(None, description="explicit nominal parameter vector (model "
                                  "units, see the robot's parameter_names); overrides scale")
-    mass_scale: Optional[PosFloat] = Field(None, description="URDF robots: factor on every link "
-                                           "mass [-]")
-    inertia_scale: Optional[PosFloat] = Field(None, description="URDF robots: factor on every "
-                                              "link rotational inertia [-]")
-    com_offset: Optional[Array] = Field(None, description="URDF robots: offset added to every "
-                                        "link's centre of mass, 3-vector in the link frame [m]")
-    payload_mass: Optional[NonNegFloat] = Field(None, description="URDF robots: payload [kg] "
-                                                "assumed at the flange by the nominal model")
+    mass_scale: Optional[PosFloat] = Field(None, description="factor on every body's mass [-] "
+                                           "(tvic.models.mismatch.perturbed)")
+    inertia_scale: Optional[PosFloat] = Field(None, description="factor on every body's inertia "
+                                              "about its centre of mass [-] (default mass_scale)")
+    com_offset: Optional[Array] = Field(None, description="shift of every body's centre of mass "
+                                        "in its joint frame [m]: a 3-vector, or one per body")
+    payload_mass: Optional[NonNegFloat] = Field(None, description="a payload [kg] at the tool "
+                                                "frame that the nominal model assumes")
 
 
 class PayloadSpec(_Strict):
     """A payload the real plant picks up during the run (the controllers do not know it)."""
 
     mass: PosFloat = Field(description="payload mass [kg]")
-    com: Array = Field([0.0, 0.0, 0.0], description="payload centre of mass in the last "
-                       "link's frame [m] (3-vector)")
+    com: Array = Field([0.0, 0.0, 0.0], description="payload centre of mass in the tool "
+                       "frame [m] (3-vector)")
     t_pick: Time = Field(description="time the payload is attached [s] (on (t_pick, t_release])")
     t_release: Optional[Time] = Field(None, description="time the payload is released [s]; "
                                       "omitted: kept")
@@ -259,7 +259,8 @@ class RobotSpec(_Strict):
         [], max_length=100, description="URDF robots: joints locked at their neutral position "
         "(e.g. the Panda's fingers; 'panda' locks them by default)")
     base_parameters: bool = Field(False, description="URDF robots: adapt the identifiable base "
-                                  "parameters instead of 10 per body")
+                                  "parameters instead of 10 per body (reduction seeded by "
+                                  "scenario.seed)")
     parameters: Optional[Planar2RParams] = Field(None, description="planar2r: link parameters "
                                                  "(default Table 1)")
     nominal: NominalSpec = Field(NominalSpec(), description="the nominal model used by "
