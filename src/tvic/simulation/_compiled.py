@@ -215,7 +215,8 @@ def run(fns, rho_p, kind, ci, cf, Ginv, Gamma, Hin, rho_g, rho_m, traj, Ksig, Ds
                 for i in range(p):
                     rhos[i] = rho[i] + h * krho[stage - 1, i]
             if stage != 2:  # stage 2 is at the same time as stage 1
-                _reference(t + h, traj, Ksig, Dsig, has_D, load, qd, dqd, ddqd, Kf, dKf, tmpf,
+                # stage times on the exact grid: (k + c) dt, not t_k + c dt (6.0 must be 6.0)
+                _reference((k + cstage[stage]) * dt, traj, Ksig, Dsig, has_D, load, qd, dqd, ddqd, Kf, dKf, tmpf,
                            Df, tau_e, tmpn)
             if stage == 0 or not sampled:
                 st, kd = _control(kind, ci, cf, Ginv, Hin, rho_g, rho_m, fns, qs, dqs, rhos, qd,

@@ -114,6 +114,7 @@ def run_python(plant, controller, task, load, q0, dq0, state0, dt, n_steps, samp
         if k == n_steps:
             break
         ddq_meas = ddq
+        th, t1 = (k + 0.5) * dt, (k + 1) * dt  # stage times on the exact grid
         try:
             if sampled:
                 if k % hold == 0:
@@ -124,20 +125,20 @@ def run_python(plant, controller, task, load, q0, dq0, state0, dt, n_steps, samp
                     return plant._forward_dynamics(qs, dqs, tau_hold + load(ts), cl.rho_p)
                 k1q, k1v = dq, ddq
                 k2q = dq + 0.5 * dt * k1v
-                k2v = f(t + 0.5 * dt, q + 0.5 * dt * k1q, k2q)
+                k2v = f(th, q + 0.5 * dt * k1q, k2q)
                 k3q = dq + 0.5 * dt * k2v
-                k3v = f(t + 0.5 * dt, q + 0.5 * dt * k2q, k3q)
+                k3v = f(th, q + 0.5 * dt * k2q, k3q)
                 k4q = dq + dt * k3v
-                k4v = f(t + dt, q + dt * k3q, k4q)
+                k4v = f(t1, q + dt * k3q, k4q)
             else:
                 k1q, k1v, k1s = dq, ddq, out.dstate
                 h = 0.5 * dt
                 k2q = dq + h * k1v
-                k2v, k2s = stage(t + h, q + h * k1q, k2q, st + h * k1s)[:2]
+                k2v, k2s = stage(th, q + h * k1q, k2q, st + h * k1s)[:2]
                 k3q = dq + h * k2v
-                k3v, k3s = stage(t + h, q + h * k2q, k3q, st + h * k2s)[:2]
+                k3v, k3s = stage(th, q + h * k2q, k3q, st + h * k2s)[:2]
                 k4q = dq + dt * k3v
-                k4v, k4s = stage(t + dt, q + dt * k3q, k4q, st + dt * k3s)[:2]
+                k4v, k4s = stage(t1, q + dt * k3q, k4q, st + dt * k3s)[:2]
                 st = st + dt / 6.0 * (k1s + 2 * k2s + 2 * k3s + k4s)
         except (NumericalError, np.linalg.LinAlgError) as exc:
             return _finish(logs, dt, k + 1, p, meta, "diverged",
