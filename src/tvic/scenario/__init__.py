@@ -48,7 +48,9 @@ MAX_LOG_BYTES = 2_000_000_000
 #: Largest dimension of a robot a scenario may build (sanity bound for hostile URDFs).
 MAX_DOF = 64
 
-_SECTIONS = {name: (f.annotation, f.is_required()) for name, f in S.ScenarioSpec.model_fields.items()}
+_SECTIONS = {name: (typing.Annotated[(f.annotation, *f.metadata)] if f.metadata else f.annotation,
+                    f.is_required())
+             for name, f in S.ScenarioSpec.model_fields.items()}
 _ADAPTERS = {name: TypeAdapter(ann) for name, (ann, _) in _SECTIONS.items()}
 _SIGN = TypeAdapter(S.LoadSign)
 _TAGS = set(S.PROFILE_SPECS) | set(S.CONTROLLER_SPECS)
@@ -864,7 +866,7 @@ class _Builder:
         from ..profiles import Constant, Piecewise
 
         p = self.p
-        info = p["scenario"]
+        info = p["scenario"] or S.ScenarioInfo()
         seed = info.seed if self.seed_override is None else self.seed_override
         if not (isinstance(seed, int) and 0 <= seed <= 2**32 - 1) or isinstance(seed, bool):
             self.err(f"seed: expected an integer in [0, 2^32 - 1], got {seed!r}")
@@ -917,7 +919,7 @@ class _Builder:
             self.resolved["initial"] = _dump(ini)
         sim = self.simulation(plant, len(ctrls) or 1)
         windows = self.windows(sim)
-        log = p["log"]
+        log = p["log"] or S.LogSpec()
         signals = S.SIGNALS if log.signals == "all" else tuple(dict.fromkeys(("t",) +
                                                                              tuple(log.signals)))
         self.resolved["log"] = _dump(log)
@@ -976,7 +978,7 @@ class _Builder:
         return sim
 
     def windows(self, sim):
-        m = self.p["metrics"]
+        m = self.p["metrics"] or S.MetricsSpec()
         T = sim.get("horizon")
         out = [("all", 0.0, T if T is not None else math.inf)]
         names = {"all"}
