@@ -90,7 +90,13 @@ _CACHE_SIZE = 8
 
 
 class URDFError(ValidationError):
-    """A URDF that does not exist, does not parse, or describes a robot tvic cannot control."""
+    """A URDF that does not exist, does not parse, or describes a robot tvic cannot control.
+
+    The message keeps the whole detail (file path, joint name and type) untruncated."""
+
+    def __init__(self, name: str, expected: str, got: object):
+        super().__init__(name, expected, got)
+        self.args = (f"{name}: expected {expected}, got {got}",)
 
 
 def _pin():
@@ -575,7 +581,7 @@ def _crba_returns_full(pin, model) -> bool:
 
 def _frame_parent(frame) -> int:
     # Pinocchio >= 3 names it parentJoint; 2.x named it parent
-    return int(getattr(frame, "parentJoint", getattr(frame, "parent", 0)))
+    return int(frame.parentJoint if hasattr(frame, "parentJoint") else frame.parent)
 
 
 def _representable(p) -> bool:
