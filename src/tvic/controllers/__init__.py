@@ -99,9 +99,11 @@ class ControlOutput(NamedTuple):
     D: np.ndarray              #: damping of the target closed loop, shape (n, n)
 
 
-def _check_finite(name, x):
-    if not np.all(np.isfinite(x)):
-        raise NumericalError(f"{name} is not finite: {x}")
+def _check_finite(name, x, labels):
+    bad = np.flatnonzero(~np.isfinite(x))
+    if bad.size:
+        j = int(bad[0])
+        raise NumericalError(f"{name} of {labels[j] if j < len(labels) else j} (index {j}) is not finite")
     return x
 
 
@@ -222,7 +224,7 @@ class MRAC:
         if not _laws.mrac_reference(self.gamma, self.include_lambda_dot, dq, e, de,
                                     np.ascontiguousarray(ref.dqd), np.ascontiguousarray(ref.ddqd),
                                     Mg, Cg, Minv, work, t1, t2, dqr, ddqr, s):
-            raise NumericalError("MRAC: the gain model's inertia matrix is singular")
+            raise NumericalError("the inertia matrix used in the gains is singular or not finite")
         Y = np.ascontiguousarray(self.model._regressor(q, dq, dqr, ddqr))
         KD, tp = np.empty((n, n)), np.empty(p)
         tau, rho_dot = np.empty(n), np.empty(p)
@@ -233,7 +235,8 @@ class MRAC:
         kdmin = _nb.sym_min_eig(KD, np.empty_like(KD))
         D = np.empty((n, n))
         _laws.theorem2_damping(self.gamma, np.ascontiguousarray(ref.K), Mg, D)
-        return ControlOutput(_check_finite("MRAC torque", tau), _check_finite("rho_hat'", rho_dot),
+        return ControlOutput(_check_finite("tau_a", tau, self.model.joint_names),
+                             _check_finite("rho_hat'", rho_dot, self.model.parameter_names),
                              None, s, float(kdmin), D)
 
     def lyapunov(self, q, dq, ref: Reference, state, M_plant, rho_true, out: ControlOutput) -> float:
@@ -330,7 +333,7 @@ class ModelBased:
         _laws.model_based_law(q - ref.qd, dq - ref.dqd, np.ascontiguousarray(ref.dqd),
                               np.ascontiguousarray(ref.ddqd), np.ascontiguousarray(ref.K), D, H,
                               Mh, Ch, Nh, tau0, A)
-        return ControlOutput(_check_finite("model-based torque", tau0), np.zeros(0),
+        return ControlOutput(_check_finite("tau_a", tau0, self.model.joint_names), np.zeros(0),
                              None if self.H is None else A, None, float("nan"), D)
 
     def lyapunov(self, q, dq, ref: Reference, state, M_plant, rho_true, out: ControlOutput) -> float:

@@ -97,6 +97,10 @@ def simulate(plant: ManipulatorModel, controller, task: ImpedanceTask, load: Pro
     n = plant.n_dof
     if task.n_dof != n or controller.model.n_dof != n:
         raise ValidationError("task", f"{n} joints (the plant's)", task.n_dof)
+    if (isinstance(controller, ModelBased) and controller.damping_gamma is None
+            and task.damping is None):
+        raise ValidationError("task.damping", "a damping profile D(t) for the model-based law "
+                              "(or the controller's damping_gamma)", None)
     load = Constant(np.zeros(n)) if load is None else as_profile("load", load, (n,))
     n_steps = V.whole_steps(horizon, dt)
     dt = float(dt)

@@ -106,7 +106,7 @@ def run_python(plant, controller, task, load, q0, dq0, state0, dt, n_steps, samp
                 ddq = cl.accel(q, dq, out.tau, out.acc_gain, te)
                 tau = out.tau if out.acc_gain is None else out.tau + out.acc_gain @ ddq
         except (NumericalError, np.linalg.LinAlgError) as exc:
-            return _finish(logs, dt, k, p, meta, "diverged", f"step {k} (t = {t:.6g} s): {exc}")
+            return _finish(logs, dt, k, p, meta, "diverged", f"diverged at step {k} (t = {t:.6g} s): {exc}")
         j = _bad(tau)
         if j >= 0:
             return _finish(logs, dt, k, p, meta, "diverged", _fail(plant, k, "tau_a", j, dt))
@@ -142,7 +142,7 @@ def run_python(plant, controller, task, load, q0, dq0, state0, dt, n_steps, samp
                 st = st + dt / 6.0 * (k1s + 2 * k2s + 2 * k3s + k4s)
         except (NumericalError, np.linalg.LinAlgError) as exc:
             return _finish(logs, dt, k + 1, p, meta, "diverged",
-                           f"step {k + 1} (t = {(k + 1) * dt:.6g} s): {exc}")
+                           f"diverged at step {k + 1} (t = {(k + 1) * dt:.6g} s): {exc}")
         q = q + dt / 6.0 * (k1q + 2 * k2q + 2 * k3q + k4q)
         dq = dq + dt / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
         for name, x in (("q", q), ("dq", dq), ("rho_hat", st)):

@@ -1,0 +1,116 @@
+"""Speed of the paper scenario (20 s, 20,000 RK4 steps at 1 kHz, controller at every stage).
+
+Runs tvic's compiled loop and, side by side, a straightforward per-step numpy loop of the
+same closed loop (MRAC law (10)-(11), Theorem 2 gains (27) with the Lambda' term, RK4), checks
+that both give the same trajectory, and prints simulated steps per second and the ratio.
+The naive loop is the reference for the ratio only; it is not part of tvic.
+
+Usage: python benchmarks/bench_paper2r.py [--repeat N] [--naive-horizon S]
+Last line: steps_per_s=<N> ratio_vs_naive=<R>
+"""
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from tvic.paper import paper_scenario
+
+
+def naive_run(horizon: float, dt: float = 1e-3):
+    """Per-step numpy implementation of the paper scenario (independent of tvic's code)."""
+    r1, r2, r3 = 1.5, 0.64, 0.4
+    gamma, Ginv = 0.04, np.eye(3) / 80.0
+
+    def M_C(q, dq):
+        c2, s2 = np.cos(q[1]), np.sin(q[1])
+        M = np.array([[r1 + 2 * r3 * c2, r2 + r3 * c2], [r2 + r3 * c2, r2]])
+        h = r3 * s2
+        C = np.array([[-h * dq[1], -h * (dq[0] + dq[1])], [h * dq[0], 0.0]])
+        return M, C
+
+    def Y(q, v, w, a):
+        c2, s2 = np.cos(q[1]), np.sin(q[1])
+        return np.array([[a[0], a[1], (2 * a[0] + a[1]) * c2 - (v[1] * w[0] + v[0] * w[1] + v[1] * w[1]) * s2],
+                         [0.0, a[0] + a[1], a[0] * c2 + v[0] * w[0] * s2]])
+
+    def ref(t):
+        if t <= 6.0:
+            w = 2 * np.pi
+            qd = np.array([np.pi / 4 + np.pi / 6 * np.sin(w * t), -np.pi / 4 + np.pi / 5 * np.sin(w * t)])
+            dqd = np.array([np.pi / 6 * w * np.cos(w * t), np.pi / 5 * w * np.cos(w * t)])
+            ddqd = np.array([-np.pi / 6 * w * w * np.sin(w * t), -np.pi / 5 * w * w * np.sin(w * t)])
+        else:
+            qd, dqd, ddqd = np.array([np.pi / 4, -np.pi / 4]), np.zeros(2), np.zeros(2)
+        K = np.diag([5 + 4 * np.sin(np.pi * t), 5 - 4 * np.cos(np.pi * t)])
+        te = np.array([5.0, -5.0]) if 10.0 < t <= 14.0 else np.zeros(2)
+        return qd, dqd, ddqd, K, te
+
+    def f(t, x):
+        q, dq, rho = x[:2], x[2:4], x[4:]
+        qd, dqd, ddqd, K, te = ref(t)
+        M, C = M_C(q, dq)
+        Minv = np.linalg.inv(M)
+        e, de = q - qd, dq - dqd
+        Lam = gamma * Minv
+        Lamdot = -gamma * Minv @ (C + C.T) @ Minv
+        dqr = dqd - Lam @ e
+        ddqr = ddqd - Lam @ de - Lamdot @ e
+        s = dq - dqr
+        Yr = Y(q, dq, dqr, ddqr)
+        KD = K @ M / gamma - C
+        tau = Yr @ rho - KD @ s
+        ddq = np.linalg.solve(M, tau + te - C @ dq)
+        return np.concatenate([dq, ddq, -Ginv @ Yr.T @ s])
+
+    n = int(round(horizon / dt))
+    x = np.concatenate([[np.pi / 4, -np.pi / 4], [0.0, 0.0], np.zeros(3)])
+    out = np.empty((n + 1, 7))
+    out[0] = x
+    for k in range(n):
+        t = k * dt
+        k1 = f(t, x)
+        k2 = f((k + 0.5) * dt, x + 0.5 * dt * k1)
+        k3 = f((k + 0.5) * dt, x + 0.5 * dt * k2)
+        k4 = f((k + 1) * dt, x + dt * k3)
+        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        out[k + 1] = x
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=7)
+    ap.add_argument("--naive-horizon", type=float, default=2.0,
+                    help="seconds simulated by the (slow) naive loop")
+    args = ap.parse_args()
+    sc = paper_scenario()
+    ctrl = sc.mrac()
+    t0 = time.perf_counter()
+    res = sc.run(ctrl)  # compiles, or loads the cache
+    first = time.perf_counter() - t0
+    times = []
+    for _ in range(args.repeat):
+        t0 = time.perf_counter()
+        res = sc.run(ctrl)
+        times.append(time.perf_counter() - t0)
+    n_steps = res.meta["n_steps"]
+    best, med = min(times), float(np.median(times))
+    fast = n_steps / med
+    t0 = time.perf_counter()
+    naive = naive_run(args.naive_horizon)
+    tn = time.perf_counter() - t0
+    n_naive = naive.shape[0] - 1
+    slow = n_naive / tn
+    dev = np.abs(naive[:, :2] - res.q[: n_naive + 1]).max()
+    print(f"first call (compile or cache load): {first:.2f} s")
+    print(f"tvic compiled loop: {n_steps} steps, median {med * 1e3:.1f} ms, best {best * 1e3:.1f} ms "
+          f"over {args.repeat} runs -> {fast:,.0f} steps/s (each step: 4 controller evaluations)")
+    print(f"naive numpy loop:   {n_naive} steps in {tn:.2f} s -> {slow:,.0f} steps/s")
+    print(f"max |q_tvic - q_naive| over the naive horizon: {dev:.2e} rad")
+    print(f"steps_per_s={fast:.0f} ratio_vs_naive={fast / slow:.1f}")
+
+
+if __name__ == "__main__":
+    main()
