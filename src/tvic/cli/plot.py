@@ -37,7 +37,7 @@ def plot(
     missing = [f for f in need if not (results / f).is_file()]
     if missing:
         err.print(f"[bold red]error:[/] {escape(str(results))!r} is not a tvic result directory "
-                  f"(missing {', '.join(missing)}; write one with `tvic simulate`)")
+                  f"(missing {', '.join(missing)}; write one with `tvic simulate`)", soft_wrap=True)
         raise typer.Exit(EXIT_BAD_INPUT)
     from ..study import StudyResult
 
