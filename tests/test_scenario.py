@@ -417,3 +417,27 @@ def test_hypothesis_random_text_never_crashes(text):
         parse_scenario(parse_text(text))
     except ConfigError:
         pass
+
+
+# --- the user guide ------------------------------------------------------------------------
+
+def test_user_guide_key_reference_is_current_and_complete():
+    from tvic.scenario import schema as S
+    from tvic.scenario.docs import BEGIN, END, key_reference
+
+    text = (EXAMPLES.parent / "docs" / "scenario.md").read_text()
+    assert text.split(BEGIN)[1].split(END)[0].strip() == key_reference().strip()
+    models = [S.ScenarioInfo, S.RobotSpec, S.Planar2RParams, S.NominalSpec, S.PayloadSpec,
+              S.MRACSpec, S.ComparisonSpec, S.ModelBasedSpec, S.InitialSpec, S.SimulationSpec,
+              S.LogSpec, S.MetricsSpec, S.WindowSpec, *S.PROFILE_SPECS.values()]
+    for m in models:
+        for name, f in m.model_fields.items():
+            assert f.description, (m.__name__, name)
+            assert f"| `{name}` |" in text, (m.__name__, name)
+
+
+def test_user_guide_first_example_is_valid():
+    text = (EXAMPLES.parent / "docs" / "scenario.md").read_text()
+    block = text.split("```toml\n", 1)[1].split("```", 1)[0]
+    sc = parse_scenario(tomllib.loads(block))
+    assert list(sc.controllers) == ["mrac", "comparison"] and sc.sim["horizon"] == 10.0
