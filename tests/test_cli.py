@@ -239,3 +239,20 @@ def test_hypothesis_cli_exit_status_is_0_1_or_2(tmp_path, text):
                               "--no-figures"])
     assert res.exit_code in (0, 1, 2)
     assert res.exception is None or isinstance(res.exception, SystemExit), res.exception
+
+
+def test_check_on_the_paper_scenario_reports_the_indefinite_K_D(tmp_path):
+    """SPEC section 3: in the paper's scenario sym(K_D) is indefinite during part of the
+    first 6 s and q_d' jumps at t = 6 s; the comparison controller has no applicable check."""
+    res = _run("check", EXAMPLES / "paper.toml", "-o", tmp_path / "c", "--horizon", "8",
+               "--set", "metrics.windows=[]")
+    assert res.exit_code == 1, res.output
+    cert = json.loads((tmp_path / "c" / "certificate.json").read_text())
+    rows = {c["key"]: c for c in cert["controllers"]["mrac (Theorem 1)"]["conditions"]}
+    assert rows["kd"]["status"] == "fail" and rows["kd"]["margin"] < 0
+    assert 0.0 <= rows["kd"]["worst_time"] < 6.0
+    assert rows["Gamma"]["status"] == "pass" and rows["Gamma"]["margin"] == pytest.approx(80.0)
+    assert rows["continuity"]["status"] == "fail" and rows["continuity"]["worst_time"] == \
+        pytest.approx(6.0)
+    assert "not_checked" in cert["controllers"]["comparison"]
+    assert (tmp_path / "c" / "margins.png").is_file()
