@@ -1,0 +1,81 @@
+r"""Stability certificates for time-varying impedance schedules (issue 4).
+
+"Is this schedule stable, by how much, and if not, what is the nearest one that is?"
+Offline (before the robot moves) and online (from a run's log).
+
+API (every function validates its inputs with :mod:`tvic._validate` and raises
+:class:`tvic.errors.ValidationError` naming the argument; nothing prints)
+------------------------------------------------------------------------------------------
+
+Lemma 1 / conditions (3), constant SPD ``H``, schedules ``K(t)``, ``D(t)`` (tvic Profiles or
+constant arrays; other objects with ``evaluate(t)`` are checked at samples only):
+
+``check_schedule(H, K, D, alpha=None, t_span=(t0, t1), *, n_samples=400, rtol=1e-6, max_evals=200_000) -> ScheduleCertificate``
+    Rows (3a), (3b), (3c) [worst margin = smallest eigenvalue of the symmetric part, its
+    time, certified lower bound for the WHOLE interval, pass/fail/unknown], symmetry of K and
+    D, ``Omega = sup ||K'||_2`` (sampled and certified bound). ``alpha=None`` picks the
+    middle of :func:`alpha_interval`'s certified part.
+``alpha_interval(H, K, D, t_span) -> AlphaInterval``
+    ``lo``, ``hi`` (open ends; every alpha outside fails at a sample), ``inner`` (certified
+    sub-interval or None), ``empty``, ``contains(alpha)``. Always one interval (proof in
+    :class:`AlphaInterval`).
+``simple_damping(H, alpha, eps) -> Profile``
+    (5): ``D = alpha H + eps I``.
+``minimal_damping(H, K, alpha, t_span, *, shape="identity"|"H", eps, rate_margin) -> MinimalDamping``
+    The pointwise smallest ``D = alpha H + phi(t) S`` satisfying (3), as a Profile, checked.
+``repair_rate(K, alpha, t_span, *, D=None, margin=None) -> RateRepair``
+    Diagonal K: the pointwise greatest schedule ``<= K`` satisfying the rate condition (3c).
+
+MRAC (Theorems 1 and 2):
+
+``check_mrac(model, task, gamma, Gamma, gain_rho=None, *, along="desired"|SimulationResult|ConfigurationBox|dict, t_span) -> MracCertificate``
+    Rows: ``K_D = K M/gamma - C > 0`` (worst margin, time, q and q' there, runs of time where
+    indefinite), Lambda SPD, Gamma SPD, continuity of K_D and the reference.
+``check_mrac_controller(controller, task, **kw)``: the same from an :class:`~tvic.controllers.MRAC`.
+``warn_theorem1(model, task, gamma, Gamma, gain_rho=None, *, t_span, along="desired") -> MracCertificate``
+    ``warnings.warn(..., StabilityWarning)`` when Theorem 1's assumptions fail.
+``check_theorem2_loop(model, task, gamma, alpha=None, *, along="desired"|SimulationResult, t_span) -> ScheduleCertificate``
+    (3) for the closed loop (31)-(32) with ``H = M(q)`` and ``D = gamma I + K M/gamma``,
+    plus the exact rate condition of that loop (time-varying H, non-symmetric D).
+
+Online:
+
+``lyapunov_monitor(result, tol=None, *, rtol=1e-9) -> MonitorReport``
+    Rises of the logged V between consecutive samples while ``tau_e = 0``, steps touching a
+    breakpoint excluded; for MRAC, whether each rise is explained by ``K_D`` indefinite.
+
+Reports:
+
+``CertificateReport.of(*certs, labels=None)``: ``.rows`` (``Row(name, passed, margin,
+worst_time, status, certified, note)``), ``.passed``, ``.to_dict()`` / ``.to_json()``,
+``.format_table()``, ``.series()``.
+``plot_margins(report_or_certs, path)``: margins over time, one panel per condition.
+
+Every certificate (ScheduleCertificate, MracCertificate, MonitorReport) has ``.rows``,
+``.passed``, ``.to_dict()`` and ``.series()``.
+
+What "certified" means. For Profiles, every entry of K and D is a piecewise polynomial
+plus sinusoids with rigorous derivative bounds on any interval; with Weyl's inequality
+``|lambda_min(A(t)) - lambda_min(A(s))| <= sup ||A'||_2 |t - s|`` a branch and bound
+(:mod:`tvic.certificates._bnb`) brackets the infimum of each margin over the whole interval
+(and refines until the sign is decided). The rate condition (3c) uses bounds of ``K''`` and
+``D''``. Breakpoints are examined from both sides; an upward jump of ``K + alpha D`` fails
+(3c). State-dependent quantities (``K_D``, ``H = M(q)``) have no derivative bound through the
+model interface: they are sampled, and the rows say ``certified=False``.
+"""
+from .mrac import (ConfigurationBox, MracCertificate, StabilityWarning, check_mrac,
+                   check_mrac_controller, check_theorem2_loop, warn_theorem1)
+from .monitor import Episode, MonitorReport, lyapunov_monitor
+from .report import CertificateReport, plot_margins
+from ._base import ConditionResult, Row
+from .schedule import (AlphaInterval, MinimalDamping, RateRepair, ScheduleCertificate,
+                       alpha_interval, check_schedule, minimal_damping, repair_rate,
+                       simple_damping)
+
+__all__ = [
+    "check_schedule", "alpha_interval", "simple_damping", "minimal_damping", "repair_rate",
+    "check_mrac", "check_mrac_controller", "warn_theorem1", "check_theorem2_loop",
+    "lyapunov_monitor", "CertificateReport", "plot_margins",
+    "ScheduleCertificate", "AlphaInterval", "MinimalDamping", "RateRepair", "MracCertificate",
+    "ConfigurationBox", "MonitorReport", "Episode", "ConditionResult", "Row", "StabilityWarning",
+]
