@@ -81,3 +81,21 @@ def test_invalid_physical_parameters():
         Planar2R(m1=-1.0)
     with pytest.raises(ValueError, match="Lc2"):
         Planar2R(Lc2=float("nan"))
+
+
+def test_small_linear_algebra_kernels(rng):
+    from tvic._nb import inv_into, solve_into, sym_min_eig
+
+    for n in (1, 2, 3, 7):
+        A = rng.normal(size=(n, n)) + n * np.eye(n)
+        A[[0, -1]] = A[[-1, 0]]  # force pivoting
+        b = rng.normal(size=n)
+        x, inv = np.empty(n), np.empty((n, n))
+        assert solve_into(A, b, x, np.empty((n, n + 1)))
+        np.testing.assert_allclose(A @ x, b, atol=1e-10)
+        assert inv_into(A, inv, np.empty((n, 2 * n)))
+        np.testing.assert_allclose(inv @ A, np.eye(n), atol=1e-10)
+        S = A + A.T
+        np.testing.assert_allclose(sym_min_eig(A, np.empty((n, n))), np.linalg.eigvalsh(S / 2)[0], atol=1e-10)
+    assert not solve_into(np.zeros((2, 2)), np.ones(2), np.empty(2), np.empty((2, 3)))
+    assert not inv_into(np.full((2, 2), np.nan), np.empty((2, 2)), np.empty((2, 4)))

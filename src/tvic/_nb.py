@@ -32,7 +32,8 @@ MASS_SIG = types.void(_v, _v, _m)
 CORIOLIS_SIG = types.void(_v, _v, _v, _m)
 #: ``gravity(q, rho, out_N)``: N(q; rho).
 GRAVITY_SIG = types.void(_v, _v, _v)
-#: ``dynamics(q, dq, rho, out_M, out_C, out_N)``: the three at once (shared trigonometry).
+#: ``dynamics(q, dq, rho, out_M, out_C, out_N)``: the three in one call (one indirect call
+#: from the compiled loop instead of three).
 DYNAMICS_SIG = types.void(_v, _v, _v, _m, _m, _v)
 #: ``regressor(q, dq, w, a, out_Y)``: Y(q, dq, w, a) with Y rho = M a + C(q, dq) w + N.
 REGRESSOR_SIG = types.void(_v, _v, _v, _v, _m)
@@ -42,6 +43,27 @@ def model_kernel(sig):
     """Decorator compiling a model kernel eagerly with an explicit signature, so it can be
     passed to compiled loops as a first-class function (one compiled loop for all models)."""
     return nb.njit(sig, cache=True, error_model="numpy", _nrt=False)
+
+
+@kernel
+def _pivot(work, c):
+    """Partial pivoting on column ``c`` of the augmented matrix ``work`` (row swap in place).
+    False when the column is numerically zero or not finite."""
+    n = work.shape[0]
+    p = c
+    best = abs(work[c, c])
+    for r in range(c + 1, n):
+        if abs(work[r, c]) > best:
+            best = abs(work[r, c])
+            p = r
+    if best == 0.0 or not np.isfinite(best):
+        return False
+    if p != c:
+        for j in range(work.shape[1]):
+            tmp = work[c, j]
+            work[c, j] = work[p, j]
+            work[p, j] = tmp
+    return True
 
 
 @kernel
@@ -56,19 +78,8 @@ def solve_into(A, b, x, work):
             work[i, j] = A[i, j]
         work[i, n] = b[i]
     for c in range(n):
-        p = c
-        best = abs(work[c, c])
-        for r in range(c + 1, n):
-            if abs(work[r, c]) > best:
-                best = abs(work[r, c])
-                p = r
-        if best == 0.0 or not np.isfinite(best):
+        if not _pivot(work, c):
             return False
-        if p != c:
-            for j in range(n + 1):
-                tmp = work[c, j]
-                work[c, j] = work[p, j]
-                work[p, j] = tmp
         piv = work[c, c]
         for r in range(c + 1, n):
             f = work[r, c] / piv
@@ -95,19 +106,8 @@ def inv_into(A, out, work):
             work[i, j] = A[i, j]
             work[i, n + j] = 1.0 if i == j else 0.0
     for c in range(n):
-        p = c
-        best = abs(work[c, c])
-        for r in range(c + 1, n):
-            if abs(work[r, c]) > best:
-                best = abs(work[r, c])
-                p = r
-        if best == 0.0 or not np.isfinite(best):
+        if not _pivot(work, c):
             return False
-        if p != c:
-            for j in range(2 * n):
-                tmp = work[c, j]
-                work[c, j] = work[p, j]
-                work[p, j] = tmp
         piv = work[c, c]
         for j in range(2 * n):
             work[c, j] /= piv

@@ -51,20 +51,6 @@ def regressor(q, v, w, a, out):
 
 @model_kernel(DYNAMICS_SIG)
 def dynamics(q, dq, rho, M, C, N):
-    c2 = np.cos(q[1])
-    h = rho[2] * np.sin(q[1])
-    M[0, 0] = rho[0] + 2.0 * rho[2] * c2
-    M[0, 1] = rho[1] + rho[2] * c2
-    M[1, 0] = M[0, 1]
-    M[1, 1] = rho[1]
-    C[0, 0] = -h * dq[1]
-    C[0, 1] = -h * (dq[0] + dq[1])
-    C[1, 0] = h * dq[0]
-    C[1, 1] = 0.0
-    if rho.shape[0] >= 5:
-        c12 = np.cos(q[0] + q[1])
-        N[0] = rho[3] * np.cos(q[0]) + rho[4] * c12
-        N[1] = rho[4] * c12
-    else:
-        N[0] = 0.0
-        N[1] = 0.0
+    mass(q, rho, M)
+    coriolis(q, dq, rho, C)
+    gravity(q, rho, N)
