@@ -33,6 +33,7 @@ The structure depends on the model's kinematics and gravity, not on its paramete
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -88,12 +89,16 @@ class BaseParameters:
 
     @property
     def names(self) -> list[str]:
-        """Base parameter names: the kept parameter, with ``+`` when others are folded in."""
+        """Base parameter names: the kept parameter, with ``(+k)`` when k others are folded in."""
+        return list(self._names)
+
+    @cached_property
+    def _names(self) -> tuple:
         out = []
         for k, i in enumerate(self.base):
             nz = np.flatnonzero(self.beta[k] != 0.0) if self.beta.size else []
             out.append(self.full_names[i] + (f" (+{len(nz)})" if len(nz) else ""))
-        return out
+        return tuple(out)
 
     def combination(self, k: int) -> list[tuple[str, float]]:
         """Base parameter ``k`` as ``[(full name, coefficient), ...]``."""
@@ -231,6 +236,8 @@ class BaseParameterModel(ManipulatorModel):
         self._idx = base.base
         self._beta = base.beta
         self._dep = base.dependent
+        self._anchor_b = self._anchor[self._idx] + self._beta @ self._anchor[self._dep]
+        self._full_cache = {}
         self.name = name or f"{model.name}-base"
 
     def __reduce__(self):
@@ -282,10 +289,18 @@ class BaseParameterModel(ManipulatorModel):
         return self._base.to_full(rho_b, anchor=self._anchor)
 
     def _to_full(self, rho_b):
-        # anchor + to_full(rho_b - E anchor), without re-validation
-        d = rho_b - (self._anchor[self._idx] + self._beta @ self._anchor[self._dep])
-        out = self._anchor.copy()
-        out[self._idx] += d
+        # anchor + to_full(rho_b - E anchor), without re-validation; the few parameter
+        # vectors of a run (true, nominal, a payload's) are cached
+        key = rho_b.tobytes()
+        out = self._full_cache.get(key)
+        if out is None:
+            d = rho_b - self._anchor_b
+            out = self._anchor.copy()
+            out[self._idx] += d
+            out.setflags(write=False)
+            if len(self._full_cache) >= 16:
+                self._full_cache.pop(next(iter(self._full_cache)))
+            self._full_cache[key] = out
         return out
 
     def _mass(self, q, rho):

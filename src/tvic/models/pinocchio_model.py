@@ -243,6 +243,8 @@ class PinocchioModel(ManipulatorModel):
             self._m_reg0 = m
         self._d_reg0 = self._m_reg0.createData()
         self._zero = np.zeros(m.nv)
+        self._joint_names = tuple(m.names)[1:]
+        self._param_names = tuple(f"{j}.{f}" for j in self._joint_names for f in PARAMETER_FIELDS)
         self._x1 = np.empty(m.nv)
         self._x2 = np.empty(m.nv)
         self._il = np.tril_indices(m.nv, -1)
@@ -389,11 +391,12 @@ class PinocchioModel(ManipulatorModel):
 
     @property
     def joint_names(self) -> list[str]:
-        return list(self._model.names)[1:]
+        return list(self._joint_names)
 
     @property
     def parameter_names(self) -> list[str]:
-        return [f"{j}.{f}" for j in self.joint_names for f in PARAMETER_FIELDS]
+        """``"<joint>.<field>"`` with the fields of :data:`PARAMETER_FIELDS`."""
+        return list(self._param_names)
 
     @property
     def parameter_units(self) -> list[str]:
