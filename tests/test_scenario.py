@@ -199,6 +199,11 @@ def test_bad_values_give_clear_config_errors(patch, needle):
     assert any(needle in e for e in errs), errs
 
 
+def test_profile_section_errors_name_the_key_once():
+    errs = _errors(_minimal(stiffness={"shape": "constant", "value": [math.nan, 5.0]}))
+    assert len(errs) == 1 and errs[0].startswith("stiffness.value: expected a finite"), errs
+
+
 def test_missing_sections_are_named():
     errs = _errors({"robot": {"name": "planar2r"}})
     for sec in ("controllers", "trajectory", "stiffness", "simulation"):
@@ -392,8 +397,48 @@ def _scenarios(draw):
     return base
 
 
+# mostly valid numbers, sometimes values at or beyond the bounds (about 1 in 10)
+_num = st.one_of(*([st.floats(0.5, 50.0)] * 9),
+                 st.sampled_from([0.0, -1.0, 1e-9, 1e9, 1e13, math.nan, math.inf]))
+
+
+@st.composite
+def _plausible(draw, _num=_num):
+    """Scenarios built from values that straddle the valid ranges (some of them valid)."""
+    ctrl = draw(st.sampled_from([
+        {"type": "mrac", "gamma": draw(_num), "Gamma": draw(_num),
+         "gain_model": draw(st.sampled_from(["true", "nominal", "estimate"])),
+         "include_lambda_dot": draw(st.booleans()), "force_compensation": draw(st.booleans())},
+        {"type": "comparison", "gamma": draw(_num),
+         "law_model": draw(st.sampled_from(["zero", "true", "nominal"]))},
+        {"type": "model_based", "H": draw(st.sampled_from(["model", [1.0, 0.5], [0.0, 1.0]])),
+         "alpha": draw(_num), "model": draw(st.sampled_from(["true", "nominal", "zero"]))},
+    ]))
+    k = draw(st.sampled_from([
+        {"shape": "constant", "value": [draw(_num), draw(_num)]},
+        {"shape": "sinusoid", "offset": draw(_num), "amplitude": draw(_num),
+         "frequency": draw(_num)},
+        {"shape": "waypoints", "times": [0.0, draw(st.floats(0.0, 0.1))],
+         "values": [[draw(_num), 5.0], [5.0, draw(_num)]]},
+        {"shape": "paper"},
+    ]))
+    dt = draw(st.sampled_from([1e-3] * 6 + [5e-4, 2e-3, -1e-3, 0.0]))
+    sim = {"horizon": draw(st.sampled_from([0.02] * 4 + [0.05, 0.0505, 0.0])), "dt": dt,
+           "control": draw(st.sampled_from(["continuous", "sampled"]))}
+    if sim["control"] == "sampled":
+        sim["control_period"] = draw(st.sampled_from([abs(dt) or 1e-3, 2 * abs(dt) or 2e-3, 0.0015]))
+    raw = _minimal(controllers=[ctrl, {"type": "mrac"}], stiffness=k, simulation=sim,
+                   damping={"shape": "constant", "value": [draw(_num), 4.0]},
+                   load={"sign": draw(st.sampled_from([1, -1])), "shape": "step",
+                         "value": [draw(_num), 0.0], "t_on": draw(st.floats(0.0, 0.1))},
+                   robot={"name": "planar2r", "gravity": draw(st.sampled_from([0.0, 9.81])),
+                          "nominal": {"scale": draw(st.sampled_from([1.0] * 4 + [0.5, 2.0, -1.0]))}},
+                   initial={"q": draw(st.sampled_from(["desired"] * 3 + [[0.1, 0.2]] * 2 + [[0.0]]))})
+    return raw
+
+
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(_scenarios())
+@given(st.one_of(_scenarios(), _plausible(), _plausible(st.floats(0.5, 50.0))))
 def test_hypothesis_files_give_config_error_or_valid_run(raw):
     try:
         sc = parse_scenario(raw)

@@ -48,8 +48,18 @@ MAX_LOG_BYTES = 2_000_000_000
 #: Largest dimension of a robot a scenario may build (sanity bound for hostile URDFs).
 MAX_DOF = 64
 
-_SECTIONS = {name: (typing.Annotated[(f.annotation, *f.metadata)] if f.metadata else f.annotation,
-                    f.is_required())
+def _section_type(f):
+    """The field's type with its constraints and discriminator (the FieldInfo as metadata)."""
+    from pydantic import Field
+
+    kw = {}
+    if f.discriminator is not None:
+        kw["discriminator"] = f.discriminator
+    return typing.Annotated[(f.annotation, *f.metadata, Field(**kw))] if (f.metadata or kw) \
+        else f.annotation
+
+
+_SECTIONS = {name: (_section_type(f), f.is_required())
              for name, f in S.ScenarioSpec.model_fields.items()}
 _ADAPTERS = {name: TypeAdapter(ann) for name, (ann, _) in _SECTIONS.items()}
 _SIGN = TypeAdapter(S.LoadSign)
