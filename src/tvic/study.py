@@ -288,7 +288,8 @@ class StudyResult:
                   f"{sim.get('control')}, method {sim.get('method')}",
                   "- controllers (same plant, trajectory, loads and initial state):"]
         for c in self.scenario.get("controllers", []):
-            opts = ", ".join(f"{k}={v}" for k, v in c.items() if k not in ("label", "type"))
+            opts = ", ".join(f"{k} = {json.dumps(v)}" for k, v in c.items()
+                             if k not in ("label", "type"))
             lines.append(f"  - **{c['label']}** ({c['type']}): {opts}")
         lines += ["", "Resolved scenario: `scenario.toml` (re-run: `tvic simulate scenario.toml`)."
                   , "", "## Runs", ""]
