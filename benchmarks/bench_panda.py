@@ -1,0 +1,292 @@
+"""Speed of the MRAC controller on the Panda (7 DOF, 70 parameters, gravity), in Python.
+
+Measures, on one state of the Panda study's task (gains from a nominal model 30 % off):
+
+1. one MRAC control step through the library, ``tvic.controllers.MRAC.__call__``
+   (gain model M, C; reference q_r', q_r'', s; Slotine-Li regressor; K_D, torque,
+   adaptation law), median and 99th percentile over many calls;
+2. where its time goes: the Pinocchio calls, tvic's model methods around them, the law
+   kernels, and the rest (the controller's own glue);
+3. a lean step: exactly the same model methods and the same law kernels
+   (:mod:`tvic.controllers._laws`), with buffers allocated once -- what the controller
+   object can cost (it must return the same torque and rho_hat', checked);
+4. the naive numpy reference step (independent code: numpy inverse, three-call
+   regressor, numpy products), beside it, with the ratio; its torque is checked too;
+5. 10 s of Panda simulation at 1 kHz, RK4 with the controller at every stage, through
+   ``tvic.simulate`` (Python engine);
+6. the same 10 s through a lean RK4 loop (the lean step, references evaluated once per
+   distinct time, state updates in place, no logging): a demonstration of what the Python
+   engine can cost, checked against ``tvic.simulate`` on the first second. Not tvic code.
+
+Usage: python benchmarks/bench_panda.py [--calls N] [--horizon S]
+Second-last line: the lean step and lean loop; last line: median_us=<N> p99_us=<N>
+sim10s_s=<N> for the library step (MRAC.__call__) and the library simulation.
+"""
+from __future__ import annotations
+
+import argparse
+import gc
+import time
+
+import numpy as np
+import pinocchio as pin
+
+from tvic import _nb
+from tvic.controllers import MRAC, ImpedanceTask, _laws
+from tvic.models.mismatch import nominal_model
+from tvic.models.robots import load_robot
+from tvic.profiles import Diagonal, Sinusoid
+from tvic.simulation import simulate
+
+Q_READY = np.array([0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4])
+GAMMA, GAMMA_W = 2.0, 5.0
+
+
+def setup():
+    panda = load_robot("panda")
+    nominal = nominal_model(panda, 0.3).parameters()
+    n = panda.n_dof
+    traj = Sinusoid(Q_READY, np.array([0.3, 0.25, 0.3, 0.3, 0.4, 0.3, 0.4]), 2 * np.pi * 0.25,
+                    0.4 * np.arange(n))
+    K0 = np.array([400.0, 400.0, 300.0, 300.0, 100.0, 80.0, 30.0])
+    task = ImpedanceTask(traj, Diagonal(Sinusoid(K0, 0.3 * K0, 2 * np.pi * 0.2, 0.7 * np.arange(n))))
+    ctrl = MRAC(panda, GAMMA, GAMMA_W, gain_rho=nominal)
+    return panda, nominal, task, ctrl
+
+
+def timeit(f, calls):
+    for _ in range(min(500, calls)):
+        f()
+    ts = np.empty(calls)
+    gc.disable()
+    try:
+        for i in range(calls):
+            t0 = time.perf_counter_ns()
+            f()
+            ts[i] = time.perf_counter_ns() - t0
+    finally:
+        gc.enable()
+    ts *= 1e-3
+    return float(np.median(ts)), float(np.percentile(ts, 99))
+
+
+class LeanStep:
+    """The MRAC step with the library's model methods and law kernels, buffers reused."""
+
+    def __init__(self, ctrl: MRAC):
+        m = ctrl.model
+        n, p = m.n_dof, m.n_params
+        self.c, self.m = ctrl, m
+        self.rho_g = ctrl.gain_rho
+        self.Ginv = ctrl._Ginv
+        z = np.empty
+        self.e, self.de, self.t1, self.t2 = z(n), z(n), z(n), z(n)
+        self.dqr, self.ddqr, self.s, self.tau, self.te = z(n), z(n), z(n), z(n), np.zeros(n)
+        self.Minv, self.work, self.KD, self.S = z((n, n)), z((n, 2 * n)), z((n, n)), z((n, n))
+        self.tp, self.rho_dot = z(p), z(p)
+
+    def __call__(self, q, dq, ref, rho_hat):
+        m, c = self.m, self.c
+        Mg = m._mass(q, self.rho_g)
+        Cg = m._coriolis(q, dq, self.rho_g)
+        np.subtract(q, ref.qd, out=self.e)
+        np.subtract(dq, ref.dqd, out=self.de)
+        _laws.mrac_reference(c.gamma, c.include_lambda_dot, dq, self.e, self.de, ref.dqd, ref.ddqd,
+                             Mg, Cg, self.Minv, self.work, self.t1, self.t2, self.dqr, self.ddqr, self.s)
+        Y = m._regressor(q, dq, self.dqr, self.ddqr)
+        _laws.mrac_output(c.gamma, c.adapt, c.force_compensation, ref.K, Mg, Cg, Y, rho_hat, self.s,
+                          self.te, self.Ginv, self.KD, self.tp, self.tau, self.rho_dot)
+        return self.tau, self.rho_dot
+
+
+def _lean_helpers():
+    from numba import njit
+
+    @njit(cache=True)
+    def stage_state(q, dq, st, kq, kv, ks, h, qo, vo, so):
+        for i in range(q.shape[0]):
+            qo[i] = q[i] + h * kq[i]
+            vo[i] = dq[i] + h * kv[i]
+        for i in range(st.shape[0]):
+            so[i] = st[i] + h * ks[i]
+
+    @njit(cache=True)
+    def accumulate(X, k, w):
+        for i in range(X.shape[0]):
+            X[i] += w * k[i]
+
+    return stage_state, accumulate
+
+
+def lean_loop(panda, task, lean, rho0, horizon, dt=1e-3):
+    """RK4 of the closed loop with the lean step (no logging); returns the final state."""
+    stage_state, acc = _lean_helpers()
+    N = round(horizon / dt)
+    rA = task.reference(0.0)
+    q, dq, st = rA.qd.copy(), rA.dqd.copy(), rho0.copy()
+    n, p = q.size, st.size
+    qs, vs, ss = np.empty(n), np.empty(n), np.empty(p)
+    Aq, Av, As = np.empty(n), np.empty(n), np.empty(p)
+    rho = panda.parameters()
+    fd = panda._forward_dynamics
+    h = 0.5 * dt
+    for k in range(N):
+        t = k * dt
+        Aq[:], Av[:], As[:] = q, dq, st
+        tau, rd = lean(q, dq, rA, st)
+        kv = fd(q, dq, tau, rho)
+        acc(Aq, dq, dt / 6), acc(Av, kv, dt / 6), acc(As, rd, dt / 6)
+        rB = task.reference(t + h)  # shared by stages 2 and 3
+        stage_state(q, dq, st, dq, kv, rd, h, qs, vs, ss)
+        kq = vs.copy()
+        tau, rd = lean(qs, vs, rB, ss)
+        kv = fd(qs, vs, tau, rho)
+        acc(Aq, kq, dt / 3), acc(Av, kv, dt / 3), acc(As, rd, dt / 3)
+        stage_state(q, dq, st, kq, kv, rd, h, qs, vs, ss)
+        kq = vs.copy()
+        tau, rd = lean(qs, vs, rB, ss)
+        kv = fd(qs, vs, tau, rho)
+        acc(Aq, kq, dt / 3), acc(Av, kv, dt / 3), acc(As, rd, dt / 3)
+        rA = task.reference(t + dt)  # stage 4, and stage 1 of the next step
+        stage_state(q, dq, st, kq, kv, rd, dt, qs, vs, ss)
+        kq = vs.copy()
+        tau, rd = lean(qs, vs, rA, ss)
+        kv = fd(qs, vs, tau, rho)
+        acc(Aq, kq, dt / 6), acc(Av, kv, dt / 6), acc(As, rd, dt / 6)
+        q, dq, st = Aq.copy(), Av.copy(), As.copy()
+    return q, dq, st
+
+
+def naive_step(panda_pin, data, Mnom_model, Mnom_data, q, dq, ref, rho_hat, Ginv):
+    """Straightforward numpy MRAC step (independent of tvic's code paths)."""
+    M = pin.crba(Mnom_model, Mnom_data, q)
+    M = np.triu(M) + np.triu(M, 1).T
+    C = pin.computeCoriolisMatrix(Mnom_model, Mnom_data, q, dq)
+    Minv = np.linalg.inv(M)
+    e, de = q - ref.qd, dq - ref.dqd
+    Lam = GAMMA * Minv
+    Lamdot = -GAMMA * Minv @ (C + C.T) @ Minv
+    dqr = ref.dqd - Lam @ e
+    ddqr = ref.ddqd - Lam @ de - Lamdot @ e
+    s = dq - dqr
+    R = lambda v, a: pin.computeJointTorqueRegressor(panda_pin, data, q, v, a).copy()
+    z = np.zeros_like(q)
+    Y = 0.25 * (R(dq + dqr, 2 * ddqr) - R(dq - dqr, -2 * ddqr)) + R(z, z)
+    KD = ref.K @ M / GAMMA - C
+    tau = Y @ rho_hat - KD @ s
+    rho_dot = -Ginv @ (Y.T @ s)
+    kd_min = np.linalg.eigvalsh(0.5 * (KD + KD.T))[0]
+    return tau, rho_dot, kd_min
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--calls", type=int, default=20000)
+    ap.add_argument("--horizon", type=float, default=10.0)
+    args = ap.parse_args(argv)
+
+    panda, nominal, task, ctrl = setup()
+    rng = np.random.default_rng(0)
+    t = 1.3
+    ref = task.reference(t)
+    q = ref.qd + 0.01 * rng.standard_normal(7)
+    dq = ref.dqd + 0.05 * rng.standard_normal(7)
+    rho_hat = nominal + 0.01 * rng.standard_normal(70) * np.abs(nominal)
+    print(f"Panda: n_dof={panda.n_dof}, n_params={panda.n_params}, gravity {panda.gravity_vector}")
+
+    # 1. library step
+    out = ctrl(t, q, dq, ref, rho_hat)
+    med, p99 = timeit(lambda: ctrl(t, q, dq, ref, rho_hat), args.calls)
+    print(f"library MRAC.__call__            median {med:7.2f} us   p99 {p99:7.2f} us")
+
+    # 2. breakdown
+    m = panda
+    mg, dg, _ = m._workspace(nominal)
+    z = np.zeros(7)
+    parts = {
+        "pin.crba (gain model)": lambda: pin.crba(mg, dg, q),
+        "pin.computeCoriolisMatrix": lambda: pin.computeCoriolisMatrix(mg, dg, q, dq),
+        "pin.computeJointTorqueRegressor x2": lambda: (
+            pin.computeJointTorqueRegressor(m._m_reg, m._d_reg, q, dq, out.s),
+            pin.computeJointTorqueRegressor(m._m_reg0, m._d_reg0, q, dq, z)),
+        "model._mass": lambda: m._mass(q, nominal),
+        "model._coriolis": lambda: m._coriolis(q, dq, nominal),
+        "model._regressor": lambda: m._regressor(q, dq, dq, dq),
+    }
+    lean = LeanStep(ctrl)
+    n = 7
+    e, de = q - ref.qd, dq - ref.dqd
+    Mg, Cg = m._mass(q, nominal), m._coriolis(q, dq, nominal)
+    bufs = [np.empty((n, n)), np.empty((n, 2 * n)), np.empty(n), np.empty(n), np.empty(n), np.empty(n),
+            np.empty(n)]
+    Y = m._regressor(q, dq, dq, dq)
+    parts["_laws.mrac_reference"] = lambda: _laws.mrac_reference(
+        GAMMA, True, dq, e, de, ref.dqd, ref.ddqd, Mg, Cg, *bufs)
+    ob = [np.empty((n, n)), np.empty(70), np.empty(n), np.empty(70)]
+    parts["_laws.mrac_output"] = lambda: _laws.mrac_output(
+        GAMMA, True, False, ref.K, Mg, Cg, Y, rho_hat, out.s, np.zeros(n), ctrl._Ginv, *ob)
+    KD = ob[0]
+    parts["_nb.sym_min_eig (K_D)"] = lambda: _nb.sym_min_eig(KD, np.empty_like(KD))
+    D = np.empty((n, n))
+    parts["_laws.theorem2_damping"] = lambda: _laws.theorem2_damping(GAMMA, ref.K, Mg, D)
+    parts["joint_names + parameter_names"] = lambda: (m.joint_names, m.parameter_names)
+    costs = {}
+    for name, f in parts.items():
+        costs[name] = timeit(f, max(2000, args.calls // 5))[0]
+        print(f"  {name:36s} median {costs[name]:7.2f} us")
+    pin_total = (costs["pin.crba (gain model)"] + costs["pin.computeCoriolisMatrix"]
+                 + costs["pin.computeJointTorqueRegressor x2"])
+    model_total = costs["model._mass"] + costs["model._coriolis"] + costs["model._regressor"]
+    law_total = costs["_laws.mrac_reference"] + costs["_laws.mrac_output"]
+    print(f"  Pinocchio calls {pin_total:.1f} us; tvic model methods {model_total:.1f} us "
+          f"(wrapping {model_total - pin_total:.1f} us); law kernels {law_total:.1f} us; "
+          f"rest of MRAC.__call__ {med - model_total - law_total:.1f} us")
+
+    # 3. lean step, same kernels
+    tau_l, rd_l = lean(q, dq, ref, rho_hat)
+    np.testing.assert_allclose(tau_l, out.tau, rtol=1e-13, atol=1e-12)
+    np.testing.assert_allclose(rd_l, out.dstate, rtol=1e-13, atol=1e-12)
+    lmed, lp99 = timeit(lambda: lean(q, dq, ref, rho_hat), args.calls)
+    print(f"lean step (same kernels, buffers reused) median {lmed:7.2f} us   p99 {lp99:7.2f} us")
+
+    # 4. naive numpy reference
+    nd = panda._model.createData()
+    tau_n, rd_n, kd_n = naive_step(panda._model, nd, mg, mg.createData(), q, dq, ref, rho_hat,
+                                   ctrl._Ginv)
+    np.testing.assert_allclose(tau_n, out.tau, rtol=1e-10, atol=1e-9)
+    np.testing.assert_allclose(rd_n, out.dstate, rtol=1e-10, atol=1e-9)
+    assert abs(kd_n - out.kd_min_eig) <= 1e-9 * max(1.0, abs(kd_n))
+    md2 = mg.createData()
+    nmed, np99 = timeit(lambda: naive_step(panda._model, nd, mg, md2, q, dq, ref, rho_hat,
+                                           ctrl._Ginv), max(2000, args.calls // 4))
+    print(f"naive numpy reference step       median {nmed:7.2f} us   p99 {np99:7.2f} us   "
+          f"(library is {nmed / med:.2f}x faster, lean {nmed / lmed:.2f}x)")
+
+    # 5. simulation
+    q0, dq0 = task.reference(0.0).qd, task.reference(0.0).dqd
+    w0 = time.perf_counter()
+    res = simulate(panda, ctrl, task, horizon=args.horizon, dt=1e-3, q0=q0, dq0=dq0, rho0=nominal,
+                   backend="python")
+    sim = time.perf_counter() - w0
+    assert res.ok, res.message
+    stages = 4 * round(args.horizon / 1e-3)
+    print(f"tvic.simulate, {args.horizon:g} s at 1 kHz (RK4, controller at every stage): "
+          f"{sim:.2f} s wall, {1e6 * sim / stages:.1f} us per stage")
+    lean_loop(panda, task, lean, nominal, 0.01)  # compile the helpers
+    ql, dql, stl = lean_loop(panda, task, lean, nominal, 1.0)
+    S = simulate(panda, ctrl, task, horizon=1.0, dt=1e-3, q0=q0, dq0=dq0, rho0=nominal,
+                 backend="python").signals
+    np.testing.assert_allclose(ql, S["q"][-1], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(stl, S["rho_hat"][-1], rtol=0, atol=1e-10)
+    w0 = time.perf_counter()
+    lean_loop(panda, task, lean, nominal, args.horizon)
+    lsim = time.perf_counter() - w0
+    print(f"lean RK4 loop (demonstration), {args.horizon:g} s: {lsim:.2f} s wall, "
+          f"{1e6 * lsim / stages:.1f} us per stage (same trajectory as tvic.simulate, checked)")
+    scale = 10.0 / args.horizon
+    print(f"lean: median_us={lmed:.1f} p99_us={lp99:.1f} sim10s_s={lsim * scale:.2f}")
+    print(f"median_us={med:.1f} p99_us={p99:.1f} sim10s_s={sim * scale:.2f}")
+
+
+if __name__ == "__main__":
+    main()
