@@ -13,7 +13,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from tvic.certificates import (CertificateReport, ConfigurationBox, StabilityWarning,
+from tvic.certificates import (CertificateReport, ConfigurationBox, StabilityWarning, certify,
+                               check_varying_loop,
                                alpha_interval, check_mrac, check_mrac_controller,
                                check_schedule, check_theorem2_loop, lyapunov_monitor,
                                minimal_damping, plot_margins, repair_rate, simple_damping,
@@ -617,3 +618,44 @@ def test_bad_monitor_inputs(bad):
         run["V"] = run["V"][:5]
     with pytest.raises(ValidationError):
         lyapunov_monitor(run)
+
+
+# ------------------------------------------------------------------------ dispatch
+def test_varying_loop_at_rest_equals_the_constant_inertia_check():
+    # at a fixed configuration H = M(q0) is constant: the varying-loop rows must equal the
+    # certified constant-H check (an independent code path), and the rate row is
+    # min(alpha k, lambda_min(D - alpha M)) (block-diagonal V' matrix, K' = D' = M' = 0)
+    from tvic.controllers import ImpedanceTask
+
+    model = Planar2R.paper()
+    q0 = np.array([0.4, -0.7])
+    M0 = model.mass_matrix(q0)
+    k, d, a = 6.0, 4.0, 1.3
+    task = ImpedanceTask(Constant(q0), k * np.eye(2), d * np.eye(2))
+    c = check_varying_loop(model, task, a, t_span=(0, 1), n_samples=11)
+    ref = check_schedule(M0, k * np.eye(2), d * np.eye(2), a, (0, 1))
+    for key in ("3a", "3b", "3c"):
+        assert c.condition(key + "*").margin == pytest.approx(ref.condition(key).margin, rel=1e-12)
+    lam = np.linalg.eigvalsh(d * np.eye(2) - a * M0)[0]
+    assert c.condition("rate").margin == pytest.approx(min(a * k, lam), rel=1e-12)
+
+
+def test_certify_dispatches_per_controller(paper):
+    from tvic.controllers import ImpedanceTask, ModelBased
+
+    rep = certify(paper.mrac(), paper.task, t_span=(0, 2), n_samples=2001)
+    names = [r.name for r in rep.rows]
+    assert any(n.startswith("Theorem 1 along q_d: K_D") for n in names)
+    assert any(n.startswith("Lemma 1 for the loop (31)-(32)") for n in names)
+    assert not rep.passed
+    # model-based law with constant H = I, D = 4 I, K = 5 + 3 sin 2t on both joints:
+    # (3) holds for alpha in (0.75, 4) (hand: see test_alpha_interval_scalar_hand_case with H = 1)
+    model = paper.plant
+    ctrl = ModelBased(model, model.parameters(), H=np.eye(2))
+    task = ImpedanceTask(Constant([0.0, 0.0]), Diagonal(Sinusoid([5.0, 5.0], [3.0, 3.0], 2.0)),
+                         4 * np.eye(2))
+    rep = certify(ctrl, task, t_span=(0, PI))
+    assert rep.passed and all(r.certified for r in rep.rows)
+    alpha = rep.certificates[0][1].alpha
+    assert 0.75 < alpha < 4.0
+    assert not certify(ctrl, task, t_span=(0, PI), alpha=0.5).passed   # below 0.75

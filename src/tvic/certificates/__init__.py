@@ -38,6 +38,16 @@ MRAC (Theorems 1 and 2):
     (3) for the closed loop (31)-(32) with ``H = M(q)`` and ``D = gamma I + K M/gamma``,
     plus the exact rate condition of that loop (time-varying H, non-symmetric D).
 
+``check_varying_loop(model, task, alpha=None, *, H=None|SPD, H_rho, damping_gamma, damping_rho, along, t_span) -> ScheduleCertificate``
+    The same for any target with ``H = M(q)`` or the damping (32) (the model-based law of
+    Remark 5 and the paper's comparison controller).
+
+One call for ``tvic check``:
+
+``certify(controller, task, *, t_span, result=None, box=None, alpha=None) -> CertificateReport``
+    Every certificate that applies to an MRAC or ModelBased controller on a task (and, with
+    ``result``, along the run plus the Lyapunov monitor). Exit status 0 iff ``.passed``.
+
 Online:
 
 ``lyapunov_monitor(result, tol=None, *, rtol=1e-9) -> MonitorReport``
@@ -64,7 +74,9 @@ plus sinusoids with rigorous derivative bounds on any interval; with Weyl's ineq
 model interface: they are sampled, and the rows say ``certified=False``.
 """
 from .mrac import (ConfigurationBox, MracCertificate, StabilityWarning, check_mrac,
-                   check_mrac_controller, check_theorem2_loop, warn_theorem1)
+                   check_mrac_controller, check_theorem2_loop, check_varying_loop,
+                   warn_theorem1)
+from .certify import certify
 from .monitor import Episode, MonitorReport, lyapunov_monitor
 from .report import CertificateReport, plot_margins
 from ._base import ConditionResult, Row
@@ -75,6 +87,7 @@ from .schedule import (AlphaInterval, MinimalDamping, RateRepair, ScheduleCertif
 __all__ = [
     "check_schedule", "alpha_interval", "simple_damping", "minimal_damping", "repair_rate",
     "check_mrac", "check_mrac_controller", "warn_theorem1", "check_theorem2_loop",
+    "check_varying_loop", "certify",
     "lyapunov_monitor", "CertificateReport", "plot_margins",
     "ScheduleCertificate", "AlphaInterval", "MinimalDamping", "RateRepair", "MracCertificate",
     "ConfigurationBox", "MonitorReport", "Episode", "ConditionResult", "Row", "StabilityWarning",

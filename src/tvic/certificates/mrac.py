@@ -40,7 +40,7 @@ from ._bnb import certified_min
 from ._signals import MatrixSchedule, eval_segment, pieces_of
 
 __all__ = ["StabilityWarning", "ConfigurationBox", "MracCertificate", "check_mrac",
-           "check_mrac_controller", "warn_theorem1", "check_theorem2_loop"]
+           "check_mrac_controller", "warn_theorem1", "check_theorem2_loop", "check_varying_loop"]
 
 
 class StabilityWarning(UserWarning):
@@ -568,69 +568,77 @@ def warn_theorem1(model, task, gamma, Gamma, gain_rho=None, *, t_span, along="de
 
 
 # ---------------------------------------------------------------------------- (3) for (31)
-def _loop_matrices(K, Kd, M, Md, gamma, alpha):
-    """Matrices of the closed loop (31)-(32) ``M e'' + D e' + K e = 0`` with
-    ``D = gamma I + K M / gamma``: returns the four margin matrices (stacks)."""
-    n = K.shape[-1]
-    I = np.eye(n)
-    D = gamma * I + K @ M / gamma
-    Dd = (Kd @ M + K @ Md) / gamma
+def _loop_matrices(K, Kd, D, Dd, H, Hd, alpha):
+    """Margin matrices of ``H e'' + D e' + K e = 0`` with H = H(t) and any K, D (stacks):
+    (3a), (3b), (3c) with H frozen, and minus the matrix of V' (see :func:`check_varying_loop`)."""
     Ks, Kds, Ds, Dds = _sym(K), _sym(Kd), _sym(D), _sym(Dd)
     Ka = 0.5 * (K - np.swapaxes(K, -1, -2))
     Da = 0.5 * (D - np.swapaxes(D, -1, -2))
-    a3 = Ks + alpha * Ds - alpha ** 2 * M
-    b3 = Ds - alpha * M
+    a3 = Ks + alpha * Ds - alpha ** 2 * H
+    b3 = Ds - alpha * H
     c3 = 2 * alpha * Ks - Kds - alpha * Dds
     top = -(Kds + alpha * Dds - 2 * alpha * Ks) / 2
-    N = Ka - alpha * Da + alpha * Md
-    bot = -(alpha * M - Ds + Md / 2)
+    N = Ka - alpha * Da + alpha * Hd
+    bot = -(alpha * H - Ds + Hd / 2)
     Q = np.concatenate([np.concatenate([top, -N / 2], -1),
                         np.concatenate([-np.swapaxes(N, -1, -2) / 2, bot], -1)], -2)
     return a3, b3, c3, Q
 
 
-def check_theorem2_loop(model, task, gamma, alpha=None, *, along="desired", t_span=None,
-                        rho=None, n_samples: int | None = None):
-    r"""Conditions (3) for the paper's MRAC closed loop (31)-(32), which depend on q.
+def check_varying_loop(model, task, alpha=None, *, H=None, H_rho=None, damping_gamma=None,
+                       damping_rho=None, along="desired", t_span=None, n_samples=None):
+    r"""Conditions (3) and the exact decrease of Remark 1's V for a target impedance whose
+    inertia and damping depend on the configuration.
 
-    The loop is ``M(q) e'' + D e' + K(t) e = Y rho~`` with ``D = gamma I + K(t) M(q)/gamma``,
-    so Lemma 1 is applied (end of Theorem 2's proof) with ``H = M(q)``, which is neither
-    constant nor, with D, symmetric. Two checks, with ``rho~ = 0``:
+    Loop (with ``rho~ = 0``, ``tau_e = 0``): ``H e'' + D e' + K(t) e = 0`` where
 
-    1. The conditions (3) with ``H = M(q(t))`` frozen at each instant (rows 3a*, 3b*, 3c*,
-       with ``D' = (K' M + K M')/gamma``, ``M' = C + C^T``).
-    2. The exact requirement for Remark 1's ``V = 1/2 z^T M z + 1/2 e^T beta e``
-       (``z = e' + alpha e``, ``beta = sym(K + alpha D - alpha^2 M)``) to decrease along this
-       loop. Differentiating, with sym/skew parts ``X_s``, ``X_a``:
+    - ``H = M(q; H_rho)`` (``H=None``; Remark 5 and Theorem 2) or a constant SPD matrix;
+    - ``D = gamma I + K(t) M(q; damping_rho) / gamma`` (32) when ``damping_gamma`` is set,
+      otherwise the task's damping profile D(t).
+
+    Rows:
+
+    1. (3a*), (3b*), (3c*): conditions (3) with H frozen at each instant,
+       ``D' = (K' M + K M') / gamma`` for (32), ``M' = C + C^T``.
+    2. "rate": the exact requirement for
+       ``V = 1/2 z^T H z + 1/2 e^T beta e`` (``z = e' + alpha e``,
+       ``beta = sym(K + alpha D - alpha^2 H)``) to decrease. Differentiating along the loop, with
+       symmetric and skew parts ``X_s``, ``X_a``,
 
        .. math::
 
-           \dot V = \dot e^T(\alpha M - D_s + \tfrac12\dot M)\dot e
-                    + e^T(K_a - \alpha D_a + \alpha\dot M)\dot e
+           \dot V = \dot e^T(\alpha H - D_s + \tfrac12\dot H)\dot e
+                    + e^T(K_a - \alpha D_a + \alpha\dot H)\dot e
                     + \tfrac12 e^T(\dot K_s + \alpha\dot D_s - 2\alpha K_s) e ,
 
-       a quadratic form in ``(e, e')`` whose matrix must be negative definite (row "rate").
-       It reduces to (3b), (3c) when M is constant and K, D symmetric.
+       a quadratic form in ``(e, e')`` whose matrix must be negative definite. It reduces to
+       (3b), (3c) when H is constant and K, D symmetric. The matrix mixes units (rows of e
+       and e'); its sign is what matters.
+    3. "sym": D symmetric (Lemma 1 assumes it).
 
-    The configuration is sampled along the desired trajectory (``along="desired"``) or a
-    logged run (a SimulationResult: its q, q', K); nothing is certified between samples.
+    The configuration is sampled along the desired trajectory (``along="desired"``; ``q' =
+    q_d'``) or a logged run (a SimulationResult); nothing is certified between samples (the
+    model interface gives no bound on ``dM/dq``).
 
     Parameters
     ----------
     model : ManipulatorModel
-        The plant (its own parameters, or ``rho``).
     task : ImpedanceTask
-    gamma : float
     alpha : float, optional
-        None: the middle of the sampled feasible interval when it exists, otherwise the alpha
-        that maximises the smallest relative margin (the rows then fail).
+        None: the alpha (on a log grid 1e-3..1e3 1/s) at which all rows hold at the largest
+        share of the samples.
+    H : array (n, n), optional
+        Constant SPD target inertia; None means ``M(q; H_rho)``.
+    H_rho, damping_rho : array (p,), optional
+        Parameters of the inertia matrices (default the model's own).
+    damping_gamma : float, optional
+        Use the damping (32) with this gamma.
     along, t_span, n_samples
         As in :func:`check_mrac`.
 
     Returns
     -------
     ScheduleCertificate
-        Rows 3a*, 3b*, 3c*, rate (the exact condition 2), D symmetric.
     """
     from ..controllers import ImpedanceTask
     from ..simulation.result import SimulationResult
@@ -640,17 +648,29 @@ def check_theorem2_loop(model, task, gamma, alpha=None, *, along="desired", t_sp
         raise ValidationError("model", "a ManipulatorModel", model)
     if not isinstance(task, ImpedanceTask):
         raise ValidationError("task", "an ImpedanceTask", task)
-    gamma = V.scalar("gamma", gamma, positive=True)
-    rho = model.parameters() if rho is None else V.array("rho", rho, (model.n_params,))
-    n = model.n_dof
+    n, p = model.n_dof, model.n_params
+    H_rho = model.parameters() if H_rho is None else V.array("H_rho", H_rho, (p,))
+    damping_rho = model.parameters() if damping_rho is None else V.array("damping_rho", damping_rho, (p,))
+    if H is not None:
+        H = V.spd("H", H, n)
+    if damping_gamma is not None:
+        damping_gamma = V.scalar("damping_gamma", damping_gamma, positive=True)
+    elif task.damping is None:
+        raise ValidationError("task.damping", "a damping profile D(t) (or damping_gamma)", None)
     if isinstance(along, SimulationResult):
-        t = along.t
-        q, dq, K = along.q, along.dq, along.K
+        t = V.array("along.t", along.signals.get("t"), (None,))
+        q = V.array("along.q", along.signals.get("q"), (t.size, n))
+        dq = V.array("along.dq", along.signals.get("dq"), (t.size, n))
         Ks = MatrixSchedule("stiffness", task.stiffness, n)
-        Kd = Ks.eval(Ks.segments(t), t, 1)
+        sk = Ks.segments(t)
+        K, Kd = Ks.eval(sk, t, 0), Ks.eval(sk, t, 1)
         where = f"the {t.size} samples of the run"
         t0, t1 = float(t[0]), float(t[-1])
-    elif along == "desired":
+        if task.damping is not None:
+            Dp = MatrixSchedule("damping", task.damping, n)
+            sd = Dp.segments(t)
+            Dprof, Ddprof = Dp.eval(sd, t, 0), Dp.eval(sd, t, 1)
+    elif isinstance(along, str) and along == "desired":
         t0, t1 = _span(t_span)
         ns = max(2001, int(np.ceil((t1 - t0) / 1e-3)) + 1) if n_samples is None else \
             V.positive_int("n_samples", n_samples, minimum=2)
@@ -659,26 +679,45 @@ def check_theorem2_loop(model, task, gamma, alpha=None, *, along="desired", t_sp
         q, dq = des.at(des.pid, t)
         K = des.K_at(des.pid, t, 0); Kd = des.K_at(des.pid, t, 1)
         where = f"{t.size} samples along q_d(t)"
+        if task.damping is not None:
+            Dp = MatrixSchedule("damping", task.damping, n)
+            sd = Dp.segments(t)
+            Dprof, Ddprof = Dp.eval(sd, t, 0), Dp.eval(sd, t, 1)
     else:
         raise ValidationError("along", "'desired' or a SimulationResult", along)
-    M, C = _mass_coriolis(model, rho, q, dq)
-    Md = C + np.swapaxes(C, -1, -2)
-    notes = [f"H = M(q), D = gamma I + K M/gamma evaluated at {where}; not certified between "
-             "samples (the model gives no bound on dM/dq); rho~ = 0 (the ideal loop of Lemma 1)"]
-
-    def margins(a):
-        mats = _loop_matrices(K, Kd, M, Md, gamma, a)
-        return [np.linalg.eigvalsh(X)[:, 0] for X in mats], \
-            [np.max(np.abs(np.linalg.eigvalsh(X)), axis=1) + 1e-300 for X in mats]
-
+    MH, CH = _mass_coriolis(model, H_rho, q, dq)
+    if H is None:
+        Hm, Hd = MH, CH + np.swapaxes(CH, -1, -2)
+        h_desc = "H = M(q)"
+    else:
+        Hm, Hd = np.broadcast_to(H, MH.shape), np.zeros_like(MH)
+        h_desc = "H constant"
+    if damping_gamma is not None:
+        Md, Cd = (MH, CH) if np.array_equal(damping_rho, H_rho) else _mass_coriolis(model, damping_rho, q, dq)
+        Mdd = Cd + np.swapaxes(Cd, -1, -2)
+        g = damping_gamma
+        D = g * np.eye(n) + K @ Md / g
+        Dd = (Kd @ Md + K @ Mdd) / g
+        d_desc = "D = gamma I + K M/gamma"
+    else:
+        D, Dd = Dprof, Ddprof
+        d_desc = "D(t) from the task"
+    if not np.all(np.linalg.eigvalsh(_sym(Hm))[:, 0] > 0):
+        i = int(np.argmin(np.linalg.eigvalsh(_sym(Hm))[:, 0]))
+        row = ConditionResult("H", "H symmetric positive definite (Lemma 1)", "fail",
+                              float(np.linalg.eigvalsh(_sym(Hm[i]))[0]), -np.inf, float(t[i]), False,
+                              "kg m^2", f"{h_desc} with the given parameters is not positive "
+                              "definite: the target impedance (2) is not defined")
+        return ScheduleCertificate(float("nan") if alpha is None else float(alpha), (t0, t1), (row,))
+    notes = [f"{h_desc}, {d_desc}, evaluated at {where}; not certified between samples (the "
+             "model gives no bound on dM/dq); rho~ = 0, tau_e = 0 (the ideal loop of Lemma 1)"]
     if alpha is None:
         grid = np.geomspace(1e-3, 1e3, 121)
         sub = slice(None, None, max(1, t.size // 2000))
-        Ksub, Kdsub, Msub, Mdsub = K[sub], Kd[sub], M[sub], Md[sub]
+        args = (K[sub], Kd[sub], D[sub], Dd[sub], Hm[sub], Hd[sub])
         best, alpha = (-1.0, -np.inf), 1.0
         for a in grid:
-            mats = _loop_matrices(Ksub, Kdsub, Msub, Mdsub, gamma, a)
-            lam = [np.linalg.eigvalsh(X) for X in mats]
+            lam = [np.linalg.eigvalsh(X) for X in _loop_matrices(*args, a)]
             ok = np.all([w[:, 0] > 0 for w in lam], axis=0)
             rel = min(float(np.min(w[:, 0] / (np.max(np.abs(w), axis=1) + 1e-300))) for w in lam)
             score = (float(np.mean(ok)), rel)
@@ -689,11 +728,12 @@ def check_theorem2_loop(model, task, gamma, alpha=None, *, along="desired", t_sp
                      "(ties broken by the smallest relative margin)")
     else:
         alpha = V.scalar("alpha", alpha, positive=True)
-    vals, _ = margins(alpha)
-    keys = [("3a*", "(3a) with H = M(q): K + alpha D - alpha^2 M > 0", "Nm/rad"),
-            ("3b*", "(3b) with H = M(q): -D + alpha M < 0", "Nm s/rad"),
-            ("3c*", "(3c) with H = M(q): K' + alpha D' - 2 alpha K < 0", "Nm/(rad s)"),
-            ("rate", "V' < 0 for the loop (31): exact rate condition (time-varying M, skew D)", "mixed")]
+    vals = [np.linalg.eigvalsh(X)[:, 0] for X in _loop_matrices(K, Kd, D, Dd, Hm, Hd, alpha)]
+    hs = "M(q)" if H is None else "H"
+    keys = [("3a*", f"(3a) with H = {hs}: K + alpha D - alpha^2 H > 0", "Nm/rad"),
+            ("3b*", f"(3b) with H = {hs}: -D + alpha H < 0", "Nm s/rad"),
+            ("3c*", f"(3c) with H = {hs}: K' + alpha D' - 2 alpha K < 0", "Nm/(rad s)"),
+            ("rate", "V' < 0: exact rate condition (time-varying H, skew D)", "mixed")]
     conds = []
     for (key, name, unit), f in zip(keys, vals):
         i = int(np.argmin(f))
@@ -701,14 +741,31 @@ def check_theorem2_loop(model, task, gamma, alpha=None, *, along="desired", t_sp
         conds.append(ConditionResult(key, name, "fail" if f[i] <= 0 else "pass", float(f[i]),
                                      -np.inf, float(t[i]), False, unit, note, t, f,
                                      {"negative_intervals": runs, "negative_fraction": frac}))
-    D = gamma * np.eye(n) + K @ M / gamma
     skew = np.linalg.norm(0.5 * (D - np.swapaxes(D, 1, 2)), 2, axis=(1, 2))
     i = int(np.argmax(skew))
     sym_ok = skew[i] <= 1e-12 * (1 + np.linalg.norm(D[i], 2))
-    conds.append(ConditionResult("sym", "D = gamma I + K M/gamma symmetric (Lemma 1)",
+    conds.append(ConditionResult("sym", f"{d_desc} symmetric (Lemma 1)",
                                  "pass" if sym_ok else "fail", -float(skew[i]), -float(skew[i]),
                                  float(t[i]), False, "Nm s/rad",
                                  "symmetric at every sample" if sym_ok else
-                                 f"skew part up to {skew[i]:.4g} (t = {t[i]:.4g} s): K M is not "
-                                 "symmetric for anisotropic K and non-diagonal M"))
+                                 f"skew part up to {skew[i]:.4g} (t = {t[i]:.4g} s)"
+                                 + (": K M is not symmetric for anisotropic K and non-diagonal M"
+                                    if damping_gamma is not None else "")))
     return ScheduleCertificate(float(alpha), (t0, t1), tuple(conds), None, tuple(notes))
+
+
+def check_theorem2_loop(model, task, gamma, alpha=None, *, along="desired", t_span=None,
+                        rho=None, n_samples: int | None = None):
+    r"""Conditions (3) for the paper's MRAC closed loop (31)-(32), which depend on q.
+
+    The loop is ``M(q) e'' + D e' + K(t) e = Y rho~`` with ``D = gamma I + K(t) M(q)/gamma``;
+    the end of Theorem 2's proof applies Lemma 1 to it with ``H = M(q)``, which is neither
+    constant nor, with D, symmetric. This is :func:`check_varying_loop` with ``H = M(q; rho)``
+    and the damping (32) (rows 3a*, 3b*, 3c*, the exact rate condition, D symmetric), with
+    ``rho~ = 0``. ``rho``: the model's parameters (default its own, the true ones).
+    """
+    gamma = V.scalar("gamma", gamma, positive=True)
+    if rho is not None and not isinstance(model, ManipulatorModel):
+        raise ValidationError("model", "a ManipulatorModel", model)
+    return check_varying_loop(model, task, alpha, H=None, H_rho=rho, damping_gamma=gamma,
+                              damping_rho=rho, along=along, t_span=t_span, n_samples=n_samples)
