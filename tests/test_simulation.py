@@ -159,3 +159,15 @@ def test_result_save_and_load(tmp_path):
     with np.load(tmp_path / "signals.npz") as z:
         import json
         assert json.loads(str(z["__units__"]))["tau_a"] == "Nm"
+
+
+@pytest.mark.parametrize("backend", ["compiled", "python"])
+def test_progress_callback(backend):
+    sc = paper_scenario()
+    calls = []
+    sc.run(sc.mrac(), horizon=0.4, backend=backend, progress=lambda k, n: calls.append((k, n)))
+    assert calls[0] == (0, 400) and all(n == 400 for _, n in calls)
+    ks = [k for k, _ in calls]
+    assert ks == sorted(ks) and ks[-1] >= 398
+    if backend == "python":
+        assert len(calls) >= 100

@@ -120,7 +120,8 @@ def run_study(scenario, progress=None) -> "StudyResult":
     scenario : tvic.scenario.Scenario
     progress : callable, optional
         Called as ``progress(event, label, index, total)`` with event ``"start"`` before
-        and ``"done"`` after each run (the CLI's progress bar).
+        and ``"done"`` after each run, and ``"step"`` along a run with a fractional
+        ``index`` (the CLI's progress bar).
 
     Returns
     -------
@@ -142,6 +143,8 @@ def run_study(scenario, progress=None) -> "StudyResult":
             res = simulate(scenario.plant, ctrl, scenario.task, scenario.load,
                            q0=scenario.q0, dq0=scenario.dq0, rho0=scenario.rho0.get(label),
                            plant_params=scenario.plant_params,
+                           progress=None if progress is None else
+                           (lambda k, n, i=i, label=label: progress("step", label, i + k / max(n, 1), total)),
                            **{k: v for k, v in scenario.sim.items() if v is not None})
             walls[label] = time.perf_counter() - t0
             res.meta["label"] = label

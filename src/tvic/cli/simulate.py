@@ -74,8 +74,10 @@ def run_with_progress(scenario, out, quiet: bool):
             if event == "start":
                 note = " (first run compiles, ~30 s)" if first and i == 0 else ""
                 bar.update(task, description=f"{scenario.name}: {label}{note}")
+            elif event == "step":
+                bar.update(task, completed=i)
             else:
-                bar.advance(task)
+                bar.update(task, completed=i + 1)
 
         result = scenario.run(progress=progress)
         bar.update(task, description=f"{scenario.name}: done")

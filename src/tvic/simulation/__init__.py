@@ -48,7 +48,8 @@ def simulate(plant: ManipulatorModel, controller, task: ImpedanceTask, load: Pro
              *, horizon: float, dt: float = 1e-3, q0=None, dq0=None, rho0=None,
              control: str = "continuous", control_period: float | None = None,
              method: str = "rk4", backend: str = "auto", rtol: float = 1e-10,
-             atol: float = 1e-12, plant_params: Profile | None = None) -> SimulationResult:
+             atol: float = 1e-12, plant_params: Profile | None = None,
+             progress=None) -> SimulationResult:
     """Simulate the closed loop.
 
     Parameters
@@ -83,6 +84,9 @@ def simulate(plant: ManipulatorModel, controller, task: ImpedanceTask, load: Pro
         ``t1``: a :func:`~tvic.profiles.Step`-like piecewise constant profile); default the
         plant's own constant ``parameters()``. Runs in the Python engine; the logged
         ``V`` uses the current true parameters.
+    progress : callable, optional
+        ``progress(k, n_steps)``, called about 200 times along a Python-engine run (a UI's
+        progress bar), and at the start and end of a compiled run.
 
     Returns
     -------
@@ -150,10 +154,15 @@ def simulate(plant: ManipulatorModel, controller, task: ImpedanceTask, load: Pro
 
         meta["backend"] = "python"
         return run_python(plant, controller, task, load, q0, dq0, state0, dt, n_steps,
-                          control == "sampled", hold, meta, plant_params)
+                          control == "sampled", hold, meta, plant_params, progress)
     meta["backend"] = "compiled"
-    return _run_compiled(plant, controller, task, load, q0, dq0, state0, dt, n_steps,
-                         control == "sampled", hold, meta)
+    if progress is not None:
+        progress(0, n_steps)
+    res = _run_compiled(plant, controller, task, load, q0, dq0, state0, dt, n_steps,
+                        control == "sampled", hold, meta)
+    if progress is not None:
+        progress(n_steps, n_steps)
+    return res
 
 
 def controller_spec(controller, n: int, p: int, rho_plant=None):

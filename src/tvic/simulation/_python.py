@@ -76,7 +76,7 @@ def _fail(plant, step, qname, index, dt):
 
 
 def run_python(plant, controller, task, load, q0, dq0, state0, dt, n_steps, sampled, hold, meta,
-               plant_params=None):
+               plant_params=None, progress=None):
     from . import _alloc_logs
 
     cl = _Closed(plant, controller, task, load, plant_params)
@@ -93,8 +93,11 @@ def run_python(plant, controller, task, load, q0, dq0, state0, dt, n_steps, samp
         tau = out.tau if out.acc_gain is None else out.tau + out.acc_gain @ ddq
         return ddq, out.dstate, tau, ref, te, out
 
+    every = max(1, n_steps // 200)
     for k in range(n_steps + 1):
         t = k * dt
+        if progress is not None and k % every == 0:
+            progress(k, n_steps)
         try:
             ref, te, out = cl.control(t, q, dq, st)
             if sampled:
