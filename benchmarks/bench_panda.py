@@ -39,7 +39,7 @@ from tvic.profiles import Diagonal, Sinusoid
 from tvic.simulation import simulate
 
 Q_READY = np.array([0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4])
-GAMMA, GAMMA_W = 2.0, 5.0
+GAMMA, GAMMA_W = 1.0, 20.0  # the Panda study's gains
 
 
 def setup():

@@ -16,6 +16,10 @@ Controllers (same gains, same plant, same initial state):
 - ``model-based``: law (4) with the nominal model, H = M_nom and D(t) from (32) with the
   nominal M (the model-based time-varying impedance controller, same K(t) and D(t)).
 
+Defaults: gamma = 1, Gamma = 20 I, horizon 8 s, pick-up at 4 s, RK4 at 1 kHz with the
+controller at every stage. (With gamma = 2, Gamma = 5 I the adaptation loop becomes too
+stiff for the 1 ms step right after the pick-up, and the run diverges at t = 4.19 s.)
+
 Run::
 
     python examples/panda_study.py --out results/panda
@@ -204,8 +208,10 @@ def main(argv=None):
                     help="payload centre of mass along the tool z axis [m]")
     ap.add_argument("--model-error", dest="model_error", type=float, default=0.3,
                     help="relative error of the nominal masses and inertias")
-    ap.add_argument("--gamma", type=float, default=2.0, help="Theorem 2 gamma")
-    ap.add_argument("--Gamma", type=float, default=5.0, help="adaptation weight (Gamma I)")
+    ap.add_argument("--gamma", type=float, default=1.0, help="Theorem 2 gamma [kg m^2/s]")
+    ap.add_argument("--Gamma", type=float, default=20.0,
+                    help="adaptation weight (Gamma I); much smaller values make the adaptation "
+                         "loop too stiff for RK4 at 1 kHz after the pick-up")
     ap.add_argument("--frequency", type=float, default=0.25, help="task frequency [Hz]")
     ap.add_argument("--controllers", nargs="+", default=["mrac", "mrac-base", "fixed", "model-based"],
                     choices=["mrac", "mrac-base", "fixed", "model-based"])
