@@ -659,3 +659,30 @@ def test_certify_dispatches_per_controller(paper):
     alpha = rep.certificates[0][1].alpha
     assert 0.75 < alpha < 4.0
     assert not certify(ctrl, task, t_span=(0, PI), alpha=0.5).passed   # below 0.75
+
+
+def test_dispatch_and_loop_validation(paper):
+    with pytest.raises(ValidationError):
+        certify("not a controller", paper.task, t_span=(0, 1))
+    with pytest.raises(ValidationError):
+        certify(paper.mrac(), paper.task.stiffness, t_span=(0, 1))
+    with pytest.raises(ValidationError):
+        certify(paper.mrac(), paper.task, t_span=(1, 0))
+    with pytest.raises(ValidationError):
+        check_varying_loop(paper.plant, paper.task, 1.0, t_span=(0, 1))  # no damping given
+    with pytest.raises(ValidationError):
+        check_varying_loop(paper.plant, paper.task, 1.0, damping_gamma=0.04, H=-np.eye(2),
+                           t_span=(0, 1))
+    with pytest.raises(ValidationError):
+        check_theorem2_loop(paper.plant, paper.task, float("nan"), t_span=(0, 1))
+
+
+def test_paper_report_short_horizon():
+    from tvic.certificates.paper import paper_report
+
+    rep = paper_report(horizon=2.0, run=False, box_span=0.5)
+    d = json.loads(rep.to_json())
+    assert d["passed"] is False
+    failing = {r["name"].split(":")[0] for r in d["rows"] if not r["passed"]}
+    assert "MRAC along q_d, [0, 6] s" in failing and "(3) for the loop (31)-(32)" in failing
+    assert "(3) for K(t) with (5), H = I, alpha = 2.2" not in failing

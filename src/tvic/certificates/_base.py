@@ -21,7 +21,7 @@ class Row(NamedTuple):
     margin: float        #: worst margin found (smallest eigenvalue of the symmetric part, > 0 holds)
     worst_time: float    #: time [s] of the worst margin (NaN when not time-dependent)
     status: str          #: "pass", "fail" or "unknown"
-    certified: bool      #: True when the verdict covers the whole interval, not only samples
+    certified: bool      #: True when the verdict is rigorous (whole-interval pass, or a concrete violation)
     note: str            #: how it was established, or why it could not be
 
 
@@ -69,7 +69,9 @@ class ConditionResult:
     worst_time : float
         Time [s] of ``margin``.
     certified : bool
-        The verdict holds for the whole span (derivative bounds were available).
+        The verdict is rigorous: a pass certified for the whole span (derivative bounds were
+        available), or a fail exhibited at a concrete instant (and configuration). False for
+        passes seen only at samples and for "unknown".
     units : str
         Units of the margin.
     note : str
@@ -108,6 +110,24 @@ class ConditionResult:
             "worst_time": self.worst_time, "certified": self.certified, "units": self.units,
             "note": self.note, "where": self.where,
         })
+
+
+def sym_eig_extremes(A):
+    """``(lambda_min, lambda_max)`` of the symmetric part of a stack ``(..., n, n)``.
+
+    Closed form for n <= 2 (the hot path of the box checks), ``eigvalsh`` otherwise.
+    """
+    n = A.shape[-1]
+    if n == 1:
+        return A[..., 0, 0], A[..., 0, 0]
+    if n == 2:
+        a, d = A[..., 0, 0], A[..., 1, 1]
+        b = 0.5 * (A[..., 0, 1] + A[..., 1, 0])
+        m = 0.5 * (a + d)
+        r = np.hypot(0.5 * (a - d), b)
+        return m - r, m + r
+    w = np.linalg.eigvalsh(0.5 * (A + np.swapaxes(A, -1, -2)))
+    return w[..., 0], w[..., -1]
 
 
 def status_from(lower: float, best: float, bounded: bool, complete: bool) -> str:

@@ -28,14 +28,14 @@ exact rate condition for that loop (time-varying H, non-symmetric D; see its doc
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from .. import _validate as V
 from ..errors import ValidationError
 from ..models.base import ManipulatorModel
-from ._base import ConditionResult, Row, jsonable, status_from
+from ._base import ConditionResult, Row, jsonable, status_from, sym_eig_extremes
 from ._bnb import certified_min
 from ._signals import MatrixSchedule, eval_segment, pieces_of
 
@@ -52,8 +52,8 @@ def _sym(A):
 
 
 def _lam(A):
-    w = np.linalg.eigvalsh(_sym(A))
-    return w[..., 0], np.maximum(np.abs(w[..., 0]), np.abs(w[..., -1]))
+    lo, hi = sym_eig_extremes(A)
+    return lo, np.maximum(np.abs(lo), np.abs(hi))
 
 
 @dataclass(frozen=True)
@@ -368,7 +368,7 @@ def _lambda_row(lam_min_M, lam_max_M, gamma, t, where_desc, certified=False) -> 
     if np.any(lam_min_M <= 0):
         i = int(np.argmin(lam_min_M))
         return ConditionResult("lambda", name, "fail", float(lam_min_M[i]), float(lam_min_M[i]),
-                               float(t[i]) if t is not None else np.nan, certified, "1/s",
+                               float(t[i]) if t is not None else np.nan, True, "1/s",
                                f"M_g is not positive definite (lambda_min {lam_min_M[i]:.4g})")
     margin = gamma / lam_max_M
     i = int(np.argmin(margin))
@@ -410,7 +410,7 @@ def _check_desired(model, task, gamma, Gamma, rho, t_span, n_samples):
                                 f"largest change between samples {step:.3g}")
     st = "fail" if best <= 0 else "pass"
     kd = ConditionResult("kd", "K_D = K(t) M/gamma - C > 0 (Theorem 1)", st, best, -np.inf, tb,
-                         False, "kg m^2/s", note, des.t, f,
+                         st == "fail", "kg m^2/s", note, des.t, f,
                          {"q": qb.tolist(), "dq": dqb.tolist(),
                           "negative_intervals": runs, "negative_fraction": frac})
     w = np.linalg.eigvalsh(M)
@@ -460,8 +460,8 @@ def _check_logged(model, stiffness, gamma, Gamma, rho, along, mass_floor, task):
     i = int(np.argmin(f))
     note, runs, frac = _kd_note(t, f, f"at the {m} logged samples (q, q' of the run), gains from {desc}")
     kd = ConditionResult("kd", "K_D = K(t) M/gamma - C > 0 (Theorem 1)",
-                         "fail" if f[i] <= 0 else "pass", float(f[i]), -np.inf, float(t[i]), False,
-                         "kg m^2/s", note, t, f,
+                         "fail" if f[i] <= 0 else "pass", float(f[i]), -np.inf, float(t[i]),
+                         bool(f[i] <= 0), "kg m^2/s", note, t, f,
                          {"q": q[i].tolist(), "dq": dq[i].tolist(), "negative_intervals": runs,
                           "negative_fraction": frac})
     w = np.linalg.eigvalsh(M)
@@ -489,7 +489,7 @@ def _check_box(model, stiffness, gamma, Gamma, rho, box, t_span, n_samples, rtol
 
     def all_margins(pid, t):
         Kt = K.eval(segs[pid], t, 0)  # (m, n, n)
-        A = np.einsum("mij,qjk->mqik", Kt, Mq)[:, :, None] / gamma - Cqv[None]
+        A = np.matmul(Kt[:, None], Mq[None])[:, :, None] / gamma - Cqv[None]
         f, s = _lam(A)  # (m, nq, nv)
         return f, s
 
@@ -501,7 +501,7 @@ def _check_box(model, stiffness, gamma, Gamma, rho, box, t_span, n_samples, rtol
     if K.bounded:
         def lip(pid, ta, tb):
             B = K.bound(segs[pid], ta, tb, 1)  # (m, n, n)
-            BM = np.einsum("mij,qjk->mqik", B, absM) / gamma
+            BM = np.matmul(B[:, None], absM[None]) / gamma
             return _perron(BM.reshape(-1, n, n)).reshape(ta.size, nq).max(axis=1)
 
     r = certified_min(spans, ev, lip, n_init=n_samples, rtol=rtol, max_evals=max_evals, dim=n)
@@ -519,7 +519,7 @@ def _check_box(model, stiffness, gamma, Gamma, rho, box, t_span, n_samples, rtol
     tu, pu, _ = _initial_grid(spans, n_samples)  # uniform grid: where and how often
     note, runs, frac = _kd_note(tu, ev(pu, tu)[0], desc)
     kd = ConditionResult("kd", "K_D = K(t) M/gamma - C > 0 (Theorem 1)", status, r.best, r.lower,
-                         r.t_best, False, "kg m^2/s", note, r.t, r.f,
+                         r.t_best, status == "fail", "kg m^2/s", note, r.t, r.f,
                          {"q": Q[iq].tolist(), "dq": W[iv].tolist(), "negative_intervals": runs,
                           "negative_fraction": frac, "n_configurations": int(nq),
                           "n_velocity_vertices": int(nv)})
@@ -705,7 +705,7 @@ def check_varying_loop(model, task, alpha=None, *, H=None, H_rho=None, damping_g
     if not np.all(np.linalg.eigvalsh(_sym(Hm))[:, 0] > 0):
         i = int(np.argmin(np.linalg.eigvalsh(_sym(Hm))[:, 0]))
         row = ConditionResult("H", "H symmetric positive definite (Lemma 1)", "fail",
-                              float(np.linalg.eigvalsh(_sym(Hm[i]))[0]), -np.inf, float(t[i]), False,
+                              float(np.linalg.eigvalsh(_sym(Hm[i]))[0]), -np.inf, float(t[i]), True,
                               "kg m^2", f"{h_desc} with the given parameters is not positive "
                               "definite: the target impedance (2) is not defined")
         return ScheduleCertificate(float("nan") if alpha is None else float(alpha), (t0, t1), (row,))
@@ -739,14 +739,14 @@ def check_varying_loop(model, task, alpha=None, *, H=None, H_rho=None, damping_g
         i = int(np.argmin(f))
         note, runs, frac = _kd_note(t, f, f"sampled ({where})")
         conds.append(ConditionResult(key, name, "fail" if f[i] <= 0 else "pass", float(f[i]),
-                                     -np.inf, float(t[i]), False, unit, note, t, f,
+                                     -np.inf, float(t[i]), bool(f[i] <= 0), unit, note, t, f,
                                      {"negative_intervals": runs, "negative_fraction": frac}))
     skew = np.linalg.norm(0.5 * (D - np.swapaxes(D, 1, 2)), 2, axis=(1, 2))
     i = int(np.argmax(skew))
     sym_ok = skew[i] <= 1e-12 * (1 + np.linalg.norm(D[i], 2))
     conds.append(ConditionResult("sym", f"{d_desc} symmetric (Lemma 1)",
                                  "pass" if sym_ok else "fail", -float(skew[i]), -float(skew[i]),
-                                 float(t[i]), False, "Nm s/rad",
+                                 float(t[i]), not sym_ok, "Nm s/rad",
                                  "symmetric at every sample" if sym_ok else
                                  f"skew part up to {skew[i]:.4g} (t = {t[i]:.4g} s)"
                                  + (": K M is not symmetric for anisotropic K and non-diagonal M"

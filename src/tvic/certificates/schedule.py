@@ -26,15 +26,15 @@ the whole interval by :func:`tvic.certificates._bnb.certified_min`.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from .. import _validate as V
 from ..errors import ValidationError
-from ._base import ConditionResult, Row, jsonable, status_from
+from ._base import ConditionResult, Row, jsonable, status_from, sym_eig_extremes
 from ._bnb import EPS, _initial_grid, certified_min
-from ._signals import MatrixSchedule, pieces_of, segment_of
+from ._signals import MatrixSchedule, pieces_of
 
 __all__ = [
     "ScheduleCertificate", "AlphaInterval", "MinimalDamping", "RateRepair",
@@ -59,14 +59,14 @@ def _sym(A):
 
 def _lam_min(A):
     """(lambda_min(sym A), max |eigenvalue|) for a stack (m, n, n)."""
-    w = np.linalg.eigvalsh(_sym(A))
-    return w[:, 0], np.maximum(np.abs(w[:, 0]), np.abs(w[:, -1]))
+    lo, hi = sym_eig_extremes(A)
+    return lo, np.maximum(np.abs(lo), np.abs(hi))
 
 
 def _perron(B):
-    """Spectral norm bound of any matrix X with |X| <= B entrywise and X symmetric part:
-    ``lambda_max(sym B)`` for nonnegative B (stack)."""
-    return np.linalg.eigvalsh(_sym(B))[:, -1]
+    """Bound of ``||sym X||_2`` for any X with ``|X| <= B`` entrywise: ``lambda_max(sym B)``
+    (B nonnegative, stack)."""
+    return sym_eig_extremes(B)[1]
 
 
 def _span(t_span):
@@ -170,8 +170,9 @@ def _condition(p: _Problem, key: str, alpha: float, *, n_samples, rtol, max_eval
     else:
         note = (f"undecided: the infimum lies in [{r.lower:.4g}, {r.best:.4g}]"
                 + ("" if r.complete else f"; evaluation budget ({max_evals}) exhausted"))
+    certified = status == "fail" or (r.bounded and status == "pass")
     res = ConditionResult(key, CONDITION_NAMES[key], status, r.best, r.lower, r.t_best,
-                          r.bounded and status != "unknown", UNITS[key], note, r.t, r.f)
+                          certified, UNITS[key], note, r.t, r.f)
     return res
 
 
