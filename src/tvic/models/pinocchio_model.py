@@ -246,6 +246,7 @@ class PinocchioModel(ManipulatorModel):
         self._joint_names = tuple(m.names)[1:]
         self._param_names = tuple(f"{j}.{f}" for j in self._joint_names for f in PARAMETER_FIELDS)
         self._x1 = np.empty(m.nv)
+        self._jtr = pin.computeJointTorqueRegressor
         self._x2 = np.empty(m.nv)
         self._il = np.tril_indices(m.nv, -1)
         self._crba_full = _crba_returns_full(pin, m)
@@ -494,7 +495,8 @@ class PinocchioModel(ManipulatorModel):
 
     # ----------------------------------------------------------------- algorithms
     def _mass(self, q, rho):
-        m, d, off = self._workspace(rho)
+        key = rho.tobytes()
+        m, d, off = self._last_ws if key == self._last_key else self._workspace(rho, key)
         M = self._pin.crba(m, d, q)
         if off is not None:
             M = M - self._pin.crba(off[0], off[1], q)
@@ -503,21 +505,24 @@ class PinocchioModel(ManipulatorModel):
         return M
 
     def _coriolis(self, q, dq, rho):
-        m, d, off = self._workspace(rho)
+        key = rho.tobytes()
+        m, d, off = self._last_ws if key == self._last_key else self._workspace(rho, key)
         C = self._pin.computeCoriolisMatrix(m, d, q, dq)
         if off is not None:
             C = C - self._pin.computeCoriolisMatrix(off[0], off[1], q, dq)
         return C
 
     def _gravity(self, q, rho):
-        m, d, off = self._workspace(rho)
+        key = rho.tobytes()
+        m, d, off = self._last_ws if key == self._last_key else self._workspace(rho, key)
         N = self._pin.computeGeneralizedGravity(m, d, q)
         if off is not None:
             N = N - self._pin.computeGeneralizedGravity(off[0], off[1], q)
         return N
 
     def _forward_dynamics(self, q, dq, tau, rho):
-        m, d, off = self._workspace(rho)
+        key = rho.tobytes()
+        m, d, off = self._last_ws if key == self._last_key else self._workspace(rho, key)
         if off is None:
             return self._pin.aba(m, d, q, dq, tau)
         return np.linalg.solve(self._mass(q, rho), tau - self._coriolis(q, dq, rho) @ dq
@@ -525,12 +530,11 @@ class PinocchioModel(ManipulatorModel):
 
     def _regressor(self, q, dq, w, a):
         # Y = R(q, (v+w)/2, a) - R0(q, (v-w)/2, 0): two Pinocchio calls (module docstring)
-        pin = self._pin
+        jtr = self._jtr
         x1, x2 = self._x1, self._x2  # Pinocchio copies its inputs: buffers can be reused
         _k.polarisation_args(dq, w, x1, x2)
-        Y = pin.computeJointTorqueRegressor(self._m_reg, self._d_reg, q, x1, a)
-        _k.subtract_inplace(Y, pin.computeJointTorqueRegressor(self._m_reg0, self._d_reg0, q, x2,
-                                                               self._zero))
+        Y = jtr(self._m_reg, self._d_reg, q, x1, a)
+        _k.subtract_inplace(Y, jtr(self._m_reg0, self._d_reg0, q, x2, self._zero))
         return Y
 
     def torque_regressor(self, q, dq, ddq) -> np.ndarray:
