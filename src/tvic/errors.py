@@ -70,3 +70,12 @@ def _summary(x: object) -> str:
 
 class NumericalError(TvicError, FloatingPointError):
     """A computation produced a non-finite value (a controller never returns NaN torque)."""
+
+
+class TvicWarning(UserWarning):
+    """Base class of tvic's warnings."""
+
+
+class StabilityWarning(TvicWarning):
+    """A stability assumption does not hold for the user's schedule or robot (e.g. Theorem 1's
+    K_D > 0 under the paper's gain selection)."""

@@ -43,8 +43,7 @@ __all__ = ["StabilityWarning", "ConfigurationBox", "MracCertificate", "check_mra
            "check_mrac_controller", "warn_theorem1", "check_theorem2_loop", "check_varying_loop"]
 
 
-class StabilityWarning(UserWarning):
-    """A tvic warning: a stability assumption does not hold for the user's schedule/robot."""
+from ..errors import StabilityWarning  # noqa: E402  (re-exported)
 
 
 def _sym(A):
