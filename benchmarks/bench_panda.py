@@ -89,13 +89,12 @@ class LeanStep:
         m, c = self.m, self.c
         Mg = m._mass(q, self.rho_g)
         Cg = m._coriolis(q, dq, self.rho_g)
-        np.subtract(q, ref.qd, out=self.e)
-        np.subtract(dq, ref.dqd, out=self.de)
-        _laws.mrac_reference(c.gamma, c.include_lambda_dot, dq, self.e, self.de, ref.dqd, ref.ddqd,
-                             Mg, Cg, self.Minv, self.work, self.t1, self.t2, self.dqr, self.ddqr, self.s)
+        _laws.mrac_reference(c.gamma, c.include_lambda_dot, q, dq, ref.qd, ref.dqd, ref.ddqd,
+                             Mg, Cg, self.Minv, self.work, self.t1, self.t2, self.e, self.de,
+                             self.dqr, self.ddqr, self.s)
         Y = m._regressor(q, dq, self.dqr, self.ddqr)
         _laws.mrac_output(c.gamma, c.adapt, c.force_compensation, ref.K, Mg, Cg, Y, rho_hat, self.s,
-                          self.te, self.Ginv, self.KD, self.tp, self.tau, self.rho_dot)
+                          self.te, self.Ginv, c._gdiag, self.KD, self.tp, self.tau, self.rho_dot)
         return self.tau, self.rho_dot
 
 
@@ -195,9 +194,12 @@ def main(argv=None):
     print(f"Panda: n_dof={panda.n_dof}, n_params={panda.n_params}, gravity {panda.gravity_vector}")
 
     # 1. library step
-    out = ctrl(t, q, dq, ref, rho_hat)
-    med, p99 = timeit(lambda: ctrl(t, q, dq, ref, rho_hat), args.calls)
-    print(f"library MRAC.__call__            median {med:7.2f} us   p99 {p99:7.2f} us")
+    out = ctrl(t, q, dq, ref, rho_hat, diagnostics=False)
+    med, p99 = timeit(lambda: ctrl(t, q, dq, ref, rho_hat, diagnostics=False), args.calls)
+    print(f"library MRAC.__call__            median {med:7.2f} us   p99 {p99:7.2f} us"
+          "   (the control step; diagnostics=False, as the simulator's RK4 stages call it)")
+    md, pd = timeit(lambda: ctrl(t, q, dq, ref, rho_hat), max(2000, args.calls // 5))
+    print(f"  with diagnostics (D(t), eig K_D; logged samples only) median {md:7.2f} us   p99 {pd:7.2f} us")
 
     # 2. breakdown
     m = panda
@@ -220,11 +222,12 @@ def main(argv=None):
     bufs = [np.empty((n, n)), np.empty((n, 2 * n)), np.empty(n), np.empty(n), np.empty(n), np.empty(n),
             np.empty(n)]
     Y = m._regressor(q, dq, dq, dq)
+    bufs = bufs[:4] + [e.copy(), de.copy()] + bufs[4:]
     parts["_laws.mrac_reference"] = lambda: _laws.mrac_reference(
-        GAMMA, True, dq, e, de, ref.dqd, ref.ddqd, Mg, Cg, *bufs)
+        GAMMA, True, q, dq, ref.qd, ref.dqd, ref.ddqd, Mg, Cg, *bufs)
     ob = [np.empty((n, n)), np.empty(70), np.empty(n), np.empty(70)]
     parts["_laws.mrac_output"] = lambda: _laws.mrac_output(
-        GAMMA, True, False, ref.K, Mg, Cg, Y, rho_hat, out.s, np.zeros(n), ctrl._Ginv, *ob)
+        GAMMA, True, False, ref.K, Mg, Cg, Y, rho_hat, out.s, np.zeros(n), ctrl._Ginv, ctrl._gdiag, *ob)
     KD = ob[0]
     parts["_nb.sym_min_eig (K_D)"] = lambda: _nb.sym_min_eig(KD, np.empty_like(KD))
     D = np.empty((n, n))
@@ -255,7 +258,8 @@ def main(argv=None):
                                    ctrl._Ginv)
     np.testing.assert_allclose(tau_n, out.tau, rtol=1e-10, atol=1e-9)
     np.testing.assert_allclose(rd_n, out.dstate, rtol=1e-10, atol=1e-9)
-    assert abs(kd_n - out.kd_min_eig) <= 1e-9 * max(1.0, abs(kd_n))
+    kd_lib = ctrl(t, q, dq, ref, rho_hat).kd_min_eig  # with diagnostics
+    assert abs(kd_n - kd_lib) <= 1e-9 * max(1.0, abs(kd_n))
     md2 = mg.createData()
     nmed, np99 = timeit(lambda: naive_step(panda._model, nd, mg, md2, q, dq, ref, rho_hat,
                                            ctrl._Ginv), max(2000, args.calls // 4))

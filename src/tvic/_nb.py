@@ -207,3 +207,37 @@ def sym_min_eig(A, S):
         if S[i, i] < lam:
             lam = S[i, i]
     return lam
+
+
+@kernel
+def axpy_into(x, h, k, out):
+    """``out = x + h k`` (RK4 stage states, without temporaries)."""
+    for i in range(x.shape[0]):
+        out[i] = x[i] + h * k[i]
+
+
+@kernel
+def stage_state(q, dq, st, h, kq, kv, ks, qs, dqs, sts):
+    """RK4 stage state ``(q, dq, st) + h (kq, kv, ks)`` into ``qs, dqs, sts`` (one call)."""
+    for i in range(q.shape[0]):
+        qs[i] = q[i] + h * kq[i]
+        dqs[i] = dq[i] + h * kv[i]
+    for i in range(st.shape[0]):
+        sts[i] = st[i] + h * ks[i]
+
+
+@kernel
+def rk4_combine(x, dt, k1, k2, k3, k4):
+    """``x += dt / 6 (k1 + 2 k2 + 2 k3 + k4)`` in place."""
+    c = dt / 6.0
+    for i in range(x.shape[0]):
+        x[i] += c * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+
+
+@kernel
+def all_finite(x):
+    """True when every entry of the 1-D array ``x`` is finite."""
+    for i in range(x.shape[0]):
+        if not np.isfinite(x[i]):
+            return False
+    return True

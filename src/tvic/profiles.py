@@ -88,9 +88,12 @@ class Signal:
 
     def evaluate(self, t: float):
         """Value, first and second time derivative at ``t``, each of ``self.shape``."""
-        n = self.n_channels
+        n = self.poly.shape[1]
         v, d1, d2 = np.empty(n), np.empty(n), np.empty(n)
-        signal_eval(float(t), self.breaks, self.origins, self.poly, self.sins, v, d1, d2)
+        (_EVAL or compiled_signal_eval())(float(t), self.breaks, self.origins, self.poly,
+                                          self.sins, v, d1, d2)
+        if len(self.shape) == 1:
+            return v, d1, d2
         return v.reshape(self.shape), d1.reshape(self.shape), d2.reshape(self.shape)
 
     def segments(self, t0: float, t1: float):

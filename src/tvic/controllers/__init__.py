@@ -15,7 +15,10 @@ call those kernels. The compiled loop for analytic models calls the same kernels
 """
 from __future__ import annotations
 
+import threading
+import weakref
 from dataclasses import dataclass, field
+from types import SimpleNamespace
 from typing import NamedTuple
 
 import numpy as np
@@ -29,6 +32,9 @@ from .. import _nb
 
 __all__ = ["Reference", "ImpedanceTask", "ControlOutput", "MRAC", "ModelBased",
            "comparison_controller", "CONTROLLERS"]
+
+
+_TLS = threading.local()  # per-thread scratch buffers of the controllers
 
 
 class Reference(NamedTuple):
@@ -178,6 +184,7 @@ class MRAC:
             object.__setattr__(self, "gain_rho", V.array("gain_rho", self.gain_rho, (p,)))
         object.__setattr__(self, "mass_floor", V.scalar("mass_floor", self.mass_floor, positive=True))
         object.__setattr__(self, "_Ginv", np.ascontiguousarray(np.linalg.inv(self.Gamma)))
+        object.__setattr__(self, "_gdiag", bool(np.count_nonzero(self.Gamma - np.diag(np.diag(self.Gamma))) == 0))
 
     @classmethod
     def paper(cls, model: ManipulatorModel, **kw) -> "MRAC":
@@ -210,34 +217,51 @@ class MRAC:
             _laws.shift_to_floor(Mg, self.mass_floor, np.empty_like(Mg))
         return Mg, Cg
 
-    def __call__(self, t, q, dq, ref: Reference, state, tau_e=None) -> ControlOutput:
-        n, p = self.model.n_dof, self.model.n_params
-        q = np.ascontiguousarray(q, dtype=float)
-        dq = np.ascontiguousarray(dq, dtype=float)
-        rho_hat = np.ascontiguousarray(state, dtype=float)
+    def _workspace(self):
+        """Buffers reused across calls (per thread); never part of the controller's state."""
+        d = getattr(_TLS, "ws", None)
+        if d is None:
+            d = _TLS.ws = weakref.WeakKeyDictionary()
+        ws = d.get(self)
+        if ws is None:
+            n, p = self.model.n_dof, self.model.n_params
+            z = np.zeros
+            ws = d[self] = SimpleNamespace(
+                Minv=z((n, n)), work=z((n, 2 * n)), t1=z(n), t2=z(n), e=z(n), de=z(n),
+                dqr=z(n), ddqr=z(n), s=z(n), KD=z((n, n)), S=z((n, n)), tp=z(p), tau=z(n),
+                rho_dot=z(p), zero=z(n))
+        return ws
+
+    def __call__(self, t, q, dq, ref: Reference, state, tau_e=None,
+                 diagnostics: bool = True) -> ControlOutput:
+        """The law at one instant.
+
+        ``diagnostics=False`` skips ``D(t)`` and the K_D eigenvalue (``ControlOutput.D`` is
+        then None and ``kd_min_eig`` NaN): simulators ask for them at logged samples only.
+        """
+        ws = self._workspace()
+        q = np.asarray(q, dtype=float)
+        dq = np.asarray(dq, dtype=float)
+        rho_hat = np.asarray(state, dtype=float)
         Mg, Cg = self.gain_matrices(q, dq, rho_hat)
-        e = q - ref.qd
-        de = dq - ref.dqd
-        Minv, work = np.empty((n, n)), np.empty((n, 2 * n))
-        t1, t2 = np.empty(n), np.empty(n)
-        dqr, ddqr, s = np.empty(n), np.empty(n), np.empty(n)
-        if not _laws.mrac_reference(self.gamma, self.include_lambda_dot, dq, e, de,
-                                    np.ascontiguousarray(ref.dqd), np.ascontiguousarray(ref.ddqd),
-                                    Mg, Cg, Minv, work, t1, t2, dqr, ddqr, s):
+        if not _laws.mrac_reference(self.gamma, self.include_lambda_dot, q, dq, ref.qd, ref.dqd,
+                                    ref.ddqd, Mg, Cg, ws.Minv, ws.work, ws.t1, ws.t2, ws.e, ws.de,
+                                    ws.dqr, ws.ddqr, ws.s):
             raise NumericalError("the inertia matrix used in the gains is singular or not finite")
-        Y = np.ascontiguousarray(self.model._regressor(q, dq, dqr, ddqr))
-        KD, tp = np.empty((n, n)), np.empty(p)
-        tau, rho_dot = np.empty(n), np.empty(p)
-        te = np.zeros(n) if tau_e is None else np.ascontiguousarray(tau_e, dtype=float)
-        _laws.mrac_output(self.gamma, self.adapt, self.force_compensation,
-                                  np.ascontiguousarray(ref.K), Mg, Cg, Y, rho_hat, s, te,
-                          self._Ginv, KD, tp, tau, rho_dot)
-        kdmin = _nb.sym_min_eig(KD, np.empty_like(KD))
-        D = np.empty((n, n))
-        _laws.theorem2_damping(self.gamma, np.ascontiguousarray(ref.K), Mg, D)
-        return ControlOutput(_check_finite("tau_a", tau, self.model.joint_names),
-                             _check_finite("rho_hat'", rho_dot, self.model.parameter_names),
-                             None, s, float(kdmin), D)
+        Y = self.model._regressor(q, dq, ws.dqr, ws.ddqr)
+        te = ws.zero if tau_e is None else np.asarray(tau_e, dtype=float)
+        if not _laws.mrac_output(self.gamma, self.adapt, self.force_compensation, ref.K, Mg, Cg,
+                                 Y, rho_hat, ws.s, te, self._Ginv, self._gdiag, ws.KD, ws.tp,
+                                 ws.tau, ws.rho_dot):
+            _check_finite("tau_a", ws.tau, self.model.joint_names)
+            _check_finite("rho_hat'", ws.rho_dot, self.model.parameter_names)
+        if diagnostics:
+            kdmin = float(_nb.sym_min_eig(ws.KD, ws.S))
+            D = np.empty_like(ws.KD)
+            _laws.theorem2_damping(self.gamma, ref.K, Mg, D)
+        else:
+            kdmin, D = float("nan"), None
+        return ControlOutput(ws.tau.copy(), ws.rho_dot.copy(), None, ws.s.copy(), kdmin, D)
 
     def lyapunov(self, q, dq, ref: Reference, state, M_plant, rho_true, out: ControlOutput) -> float:
         """Theorem 1's V at this instant (needs the plant's M and true rho)."""
@@ -320,7 +344,8 @@ class ModelBased:
             raise ValidationError("task.damping", "a damping profile D(t) (or damping_gamma)", None)
         return np.ascontiguousarray(ref.D)
 
-    def __call__(self, t, q, dq, ref: Reference, state, tau_e=None) -> ControlOutput:
+    def __call__(self, t, q, dq, ref: Reference, state, tau_e=None,
+                 diagnostics: bool = True) -> ControlOutput:
         n = self.model.n_dof
         q = np.ascontiguousarray(q, dtype=float)
         dq = np.ascontiguousarray(dq, dtype=float)

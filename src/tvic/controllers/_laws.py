@@ -23,12 +23,14 @@ algebraic loop exactly (:func:`model_based_law`).
 """
 from __future__ import annotations
 
+import numpy as np
+
 from .._nb import inv_into, matmul_into, matTvec_into, matvec_into, kernel, sym_min_eig
 
 
 @kernel
-def mrac_reference(gamma, include_lambda_dot, dq, e, de, dqd, ddqd, Mg, Cg,
-                   Minv, work, tmp1, tmp2, dqr, ddqr, s):
+def mrac_reference(gamma, include_lambda_dot, q, dq, qd, dqd, ddqd, Mg, Cg,
+                   Minv, work, tmp1, tmp2, e, de, dqr, ddqr, s):
     """First half of the MRAC law: reference velocity and acceleration, and ``s``.
 
     Parameters (all float64, C-contiguous)
@@ -37,13 +39,14 @@ def mrac_reference(gamma, include_lambda_dot, dq, e, de, dqd, ddqd, Mg, Cg,
         Theorem 2 coefficient, > 0 [Nm s/rad per (kg m^2)/s... see (27)].
     include_lambda_dot : bool
         Include the ``-Lambda' e`` term in ``ddqr`` (exact derivative of ``dqr``).
-    dq, e, de, dqd, ddqd : shape (n,)
-        Joint velocity, position error ``q - q_d``, velocity error, desired velocity and
-        acceleration.
+    q, dq : shape (n,)
+        Joint position [rad] and velocity [rad/s].
+    qd, dqd, ddqd : shape (n,)
+        Desired position, velocity and acceleration.
     Mg, Cg : shape (n, n)
         Inertia and Coriolis matrices of the model used for the gains.
     Minv, work, tmp1, tmp2 : workspace, shapes (n, n), (n, 2n), (n,), (n,)
-    dqr, ddqr, s : outputs, shape (n,)
+    e, de, dqr, ddqr, s : outputs, shape (n,): ``e = q - q_d``, ``de = dq - dq_d``.
 
     Returns
     -------
@@ -51,6 +54,9 @@ def mrac_reference(gamma, include_lambda_dot, dq, e, de, dqd, ddqd, Mg, Cg,
         False when ``Mg`` is singular (outputs are then not valid).
     """
     n = dq.shape[0]
+    for i in range(n):
+        e[i] = q[i] - qd[i]
+        de[i] = dq[i] - dqd[i]
     if not inv_into(Mg, Minv, work):
         return False
     matvec_into(Minv, e, tmp1)  # M^-1 e
@@ -73,7 +79,7 @@ def mrac_reference(gamma, include_lambda_dot, dq, e, de, dqd, ddqd, Mg, Cg,
 
 
 @kernel
-def mrac_output(gamma, adapt, force_comp, K, Mg, Cg, Y, rho_hat, s, tau_e, Ginv,
+def mrac_output(gamma, adapt, force_comp, K, Mg, Cg, Y, rho_hat, s, tau_e, Ginv, gdiag,
                 KD, tmp_p, tau, rho_dot):
     """Second half of the MRAC law: ``K_D``, torque (10) or (36) and adaptation (11).
 
@@ -89,10 +95,17 @@ def mrac_output(gamma, adapt, force_comp, K, Mg, Cg, Y, rho_hat, s, tau_e, Ginv,
         Measured external torque, used only when ``force_comp`` (law (36)).
     Ginv : shape (p, p)
         ``Gamma^{-1}``.
+    gdiag : bool
+        ``Gamma`` is diagonal: only the diagonal of ``Ginv`` is read (O(p) instead of O(p^2)).
     KD, tmp_p, tau, rho_dot : outputs/workspace, shapes (n, n), (p,), (n,), (p,)
 
     ``K_D`` is left in ``KD``; Theorem 1 needs its symmetric part positive definite
     (``tvic._nb.sym_min_eig(KD)``).
+
+    Returns
+    -------
+    bool
+        True when the torque and ``rho_hat'`` are finite.
     """
     n = s.shape[0]
     p = rho_hat.shape[0]
@@ -110,12 +123,23 @@ def mrac_output(gamma, adapt, force_comp, K, Mg, Cg, Y, rho_hat, s, tau_e, Ginv,
             tau[i] -= tau_e[i]
     if adapt:
         matTvec_into(Y, s, tmp_p)
-        matvec_into(Ginv, tmp_p, rho_dot)
-        for k in range(p):
-            rho_dot[k] = -rho_dot[k]
+        if gdiag:
+            for k in range(p):
+                rho_dot[k] = -Ginv[k, k] * tmp_p[k]
+        else:
+            matvec_into(Ginv, tmp_p, rho_dot)
+            for k in range(p):
+                rho_dot[k] = -rho_dot[k]
     else:
         for k in range(p):
             rho_dot[k] = 0.0
+    for i in range(n):
+        if not np.isfinite(tau[i]):
+            return False
+    for k in range(p):
+        if not np.isfinite(rho_dot[k]):
+            return False
+    return True
 
 
 @kernel

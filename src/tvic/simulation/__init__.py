@@ -174,7 +174,7 @@ def controller_spec(controller, n: int, p: int, rho_plant=None):
     """
     from . import _compiled as C
 
-    ci = np.zeros(7, dtype=np.int64)
+    ci = np.zeros(8, dtype=np.int64)
     cf = np.zeros(4)
     eye = np.eye(p)
     if isinstance(controller, MRAC):
@@ -182,6 +182,7 @@ def controller_spec(controller, n: int, p: int, rho_plant=None):
         ci[C.I_FORCE_COMP] = controller.force_compensation
         ci[C.I_ADAPT] = controller.adapt
         ci[C.I_GAIN_EST] = controller.gains_from_estimate
+        ci[C.I_GDIAG] = controller._gdiag
         cf[C.F_GAMMA] = controller.gamma
         cf[C.F_FLOOR] = controller.mass_floor
         rho_g = np.zeros(p) if controller.gain_rho is None else controller.gain_rho

@@ -27,7 +27,7 @@ KIND_MRAC = 0
 KIND_MODEL_BASED = 1
 
 # integer options
-I_LAMBDA_DOT, I_FORCE_COMP, I_ADAPT, I_GAIN_EST, I_H_MODEL, I_D_THM2, I_SAME = range(7)
+I_LAMBDA_DOT, I_FORCE_COMP, I_ADAPT, I_GAIN_EST, I_H_MODEL, I_D_THM2, I_SAME, I_GDIAG = range(8)
 # float options
 F_GAMMA, F_FLOOR, F_ALPHA, F_DGAMMA = range(4)
 
@@ -53,21 +53,18 @@ def _control(kind, ci, cf, Ginv, Hin, rho_g, rho_m, fns, q, dq, rho_hat, qd, dqd
     mass, reg, dyn = fns[0][0], fns[3][0], fns[4][0]
     (Mg, Cg, Ng, Md, Minv, work, t1, t2, e, de, dqr, ddqr, Y, KD, tp) = ws
     n = q.shape[0]
-    for i in range(n):
-        e[i] = q[i] - qd[i]
-        de[i] = dq[i] - dqd[i]
     if kind == KIND_MRAC:
         if ci[I_GAIN_EST]:
             dyn(q, dq, rho_hat, Mg, Cg, Ng)
             _laws.shift_to_floor(Mg, cf[F_FLOOR], Md)
         else:
             dyn(q, dq, rho_g, Mg, Cg, Ng)
-        if not _laws.mrac_reference(cf[F_GAMMA], ci[I_LAMBDA_DOT] != 0, dq, e, de, dqd, ddqd,
-                                    Mg, Cg, Minv, work, t1, t2, dqr, ddqr, s):
+        if not _laws.mrac_reference(cf[F_GAMMA], ci[I_LAMBDA_DOT] != 0, q, dq, qd, dqd, ddqd,
+                                    Mg, Cg, Minv, work, t1, t2, e, de, dqr, ddqr, s):
             return SINGULAR_GAIN, np.nan
         reg(q, dq, dqr, ddqr, Y)
         _laws.mrac_output(cf[F_GAMMA], ci[I_ADAPT] != 0, ci[I_FORCE_COMP] != 0, K, Mg,
-                          Cg, Y, rho_hat, s, tau_e, Ginv, KD, tp, tau, rho_dot)
+                          Cg, Y, rho_hat, s, tau_e, Ginv, ci[I_GDIAG] != 0, KD, tp, tau, rho_dot)
         for i in range(n):
             for j in range(n):
                 A[i, j] = 0.0
@@ -76,6 +73,9 @@ def _control(kind, ci, cf, Ginv, Hin, rho_g, rho_m, fns, q, dq, rho_hat, qd, dqd
             return OK, sym_min_eig(KD, Md)
         return OK, np.nan
     # model-based law (4)
+    for i in range(n):
+        e[i] = q[i] - qd[i]
+        de[i] = dq[i] - dqd[i]
     dyn(q, dq, rho_m, Mg, Cg, Ng)
     if ci[I_D_THM2]:
         mass(q, rho_g, Md)

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import _nb
 from ..errors import NumericalError
 from . import _compiled as C
 from .result import SimulationResult
@@ -22,17 +23,29 @@ class _Closed:
         self.rho_p = plant.parameters()
         self.plant_params = plant_params
         self.n = plant.n_dof
+        self._cache = {}
 
     def at(self, t):
         """Set the plant's parameters for time ``t`` (a payload picked up mid-run)."""
         if self.plant_params is not None:
             self.rho_p = np.ascontiguousarray(self.plant_params(t))
 
-    def control(self, t, q, dq, state):
+    def reference(self, t):
+        """Task reference and load at ``t``, memoised for the last two times (RK4 stages 2
+        and 3 share a time, and stage 4 is the next step's stage 1)."""
+        c = self._cache
+        if t in c:
+            return c[t]
+        v = (self.task.reference(t), self.load(t))
+        if len(c) >= 2:
+            c.pop(next(iter(c)))
+        c[t] = v
+        return v
+
+    def control(self, t, q, dq, state, diagnostics=True):
         self.at(t)
-        ref = self.task.reference(t)
-        te = self.load(t)
-        out = self.ctrl(t, q, dq, ref, state, tau_e=te)
+        ref, te = self.reference(t)
+        out = self.ctrl(t, q, dq, ref, state, tau_e=te, diagnostics=diagnostics)
         return ref, te, out
 
     def accel(self, q, dq, tau0, A, te):
@@ -64,8 +77,9 @@ def _finish(logs, dt, n_kept, p_state, meta, status="ok", message=""):
 
 
 def _bad(x):
-    idx = np.flatnonzero(~np.isfinite(x))
-    return int(idx[0]) if idx.size else -1
+    if _nb.all_finite(x):
+        return -1
+    return int(np.flatnonzero(~np.isfinite(x))[0])
 
 
 def _fail(plant, step, qname, index, dt):
@@ -73,6 +87,14 @@ def _fail(plant, step, qname, index, dt):
 
     return failure_message(C.NONFINITE, step, _QIDX[qname], index, dt, plant.joint_names,
                            plant.parameter_names)
+
+
+def _substage(stage, ts, q, dq, st, h, kq, kv, ks):
+    """One RK4 stage at ``x + h k``: returns the stage's (q', q'', state')."""
+    qs, dqs, sts = np.empty_like(q), np.empty_like(dq), np.empty_like(st)
+    _nb.stage_state(q, dq, st, h, kq, kv, ks, qs, dqs, sts)
+    ddq, dst = stage(ts, qs, dqs, sts)
+    return dqs, ddq, dst
 
 
 def run_python(plant, controller, task, load, q0, dq0, state0, dt, n_steps, sampled, hold, meta,
@@ -87,11 +109,18 @@ def run_python(plant, controller, task, load, q0, dq0, state0, dt, n_steps, samp
     tau_hold = np.zeros(n)
     ddq_meas = np.zeros(n)
 
+    ctrl, fd, reference = controller, plant._forward_dynamics, cl.reference
+    varying = plant_params is not None
+
     def stage(t, q, dq, st):
-        ref, te, out = cl.control(t, q, dq, st)
-        ddq = cl.accel(q, dq, out.tau, out.acc_gain, te)
-        tau = out.tau if out.acc_gain is None else out.tau + out.acc_gain @ ddq
-        return ddq, out.dstate, tau, ref, te, out
+        # the hot path (three calls per step): the same as cl.control + cl.accel, inlined
+        if varying:
+            cl.at(t)
+        ref, te = reference(t)
+        out = ctrl(t, q, dq, ref, st, te, False)
+        if out.acc_gain is None:
+            return fd(q, dq, out.tau + te, cl.rho_p), out.dstate
+        return cl.accel(q, dq, out.tau, out.acc_gain, te), out.dstate
 
     every = max(1, n_steps // 200)
     for k in range(n_steps + 1):
@@ -125,7 +154,7 @@ def run_python(plant, controller, task, load, q0, dq0, state0, dt, n_steps, samp
 
                 def f(ts, qs, dqs):
                     cl.at(ts)
-                    return plant._forward_dynamics(qs, dqs, tau_hold + load(ts), cl.rho_p)
+                    return plant._forward_dynamics(qs, dqs, tau_hold + cl.reference(ts)[1], cl.rho_p)
                 k1q, k1v = dq, ddq
                 k2q = dq + 0.5 * dt * k1v
                 k2v = f(th, q + 0.5 * dt * k1q, k2q)
@@ -136,18 +165,17 @@ def run_python(plant, controller, task, load, q0, dq0, state0, dt, n_steps, samp
             else:
                 k1q, k1v, k1s = dq, ddq, out.dstate
                 h = 0.5 * dt
-                k2q = dq + h * k1v
-                k2v, k2s = stage(th, q + h * k1q, k2q, st + h * k1s)[:2]
-                k3q = dq + h * k2v
-                k3v, k3s = stage(th, q + h * k2q, k3q, st + h * k2s)[:2]
-                k4q = dq + dt * k3v
-                k4v, k4s = stage(t1, q + dt * k3q, k4q, st + dt * k3s)[:2]
-                st = st + dt / 6.0 * (k1s + 2 * k2s + 2 * k3s + k4s)
+                k2q, k2v, k2s = _substage(stage, th, q, dq, st, h, k1q, k1v, k1s)
+                k3q, k3v, k3s = _substage(stage, th, q, dq, st, h, k2q, k2v, k2s)
+                k4q, k4v, k4s = _substage(stage, t1, q, dq, st, dt, k3q, k3v, k3s)
+                st = st.copy()
+                _nb.rk4_combine(st, dt, k1s, k2s, k3s, k4s)
         except (NumericalError, np.linalg.LinAlgError) as exc:
             return _finish(logs, dt, k + 1, p, meta, "diverged",
                            f"diverged at step {k + 1} (t = {(k + 1) * dt:.6g} s): {exc}")
-        q = q + dt / 6.0 * (k1q + 2 * k2q + 2 * k3q + k4q)
-        dq = dq + dt / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
+        q, dq = q.copy(), dq.copy()
+        _nb.rk4_combine(q, dt, k1q, k2q, k3q, k4q)
+        _nb.rk4_combine(dq, dt, k1v, k2v, k3v, k4v)
         for name, x in (("q", q), ("dq", dq), ("rho_hat", st)):
             j = _bad(x)
             if j >= 0:
@@ -178,7 +206,7 @@ def run_scipy(plant, controller, task, load, q0, dq0, state0, dt, n_steps, rtol,
         def rhs(t, x):
             te = t_left if t <= a else t
             q, dq, st = x[:n], x[n:2 * n], x[2 * n:]
-            ref, tau_e, out = cl.control(te, q, dq, st)
+            ref, tau_e, out = cl.control(te, q, dq, st, diagnostics=False)
             ddq = cl.accel(q, dq, out.tau, out.acc_gain, tau_e)
             return np.concatenate([dq, ddq, out.dstate])
 
