@@ -217,6 +217,16 @@ class MRAC:
             _laws.shift_to_floor(Mg, self.mass_floor, np.empty_like(Mg))
         return Mg, Cg
 
+    def new_workspace(self) -> SimpleNamespace:
+        """Scratch buffers for :meth:`step_into` (``tau``, ``rho_dot``, ``s``, ``KD`` hold the
+        last result)."""
+        n, p = self.model.n_dof, self.model.n_params
+        z = np.zeros
+        return SimpleNamespace(
+            Minv=z((n, n)), work=z((n, 2 * n)), t1=z(n), t2=z(n), e=z(n), de=z(n), dqr=z(n),
+            ddqr=z(n), s=z(n), KD=z((n, n)), S=z((n, n)), tp=z(p), tau=z(n), rho_dot=z(p),
+            zero=z(n), Mg=None)
+
     def _workspace(self):
         """Buffers reused across calls (per thread); never part of the controller's state."""
         d = getattr(_TLS, "ws", None)
@@ -224,13 +234,31 @@ class MRAC:
             d = _TLS.ws = weakref.WeakKeyDictionary()
         ws = d.get(self)
         if ws is None:
-            n, p = self.model.n_dof, self.model.n_params
-            z = np.zeros
-            ws = d[self] = SimpleNamespace(
-                Minv=z((n, n)), work=z((n, 2 * n)), t1=z(n), t2=z(n), e=z(n), de=z(n),
-                dqr=z(n), ddqr=z(n), s=z(n), KD=z((n, n)), S=z((n, n)), tp=z(p), tau=z(n),
-                rho_dot=z(p), zero=z(n))
+            ws = d[self] = self.new_workspace()
         return ws
+
+    def step_into(self, q, dq, ref: Reference, rho_hat, tau_e, ws) -> None:
+        """The law at one instant, results left in ``ws`` (``tau``, ``rho_dot``, ``s``,
+        ``KD``, ``Mg``): the allocation-free path simulators use. ``q``, ``dq``, ``rho_hat``
+        must be float64 arrays; the buffers are overwritten by the next call."""
+        Mg, Cg = self.gain_matrices(q, dq, rho_hat)
+        ws.Mg = Mg
+        if not _laws.mrac_reference(self.gamma, self.include_lambda_dot, q, dq, ref.qd, ref.dqd,
+                                    ref.ddqd, Mg, Cg, ws.Minv, ws.work, ws.t1, ws.t2, ws.e, ws.de,
+                                    ws.dqr, ws.ddqr, ws.s):
+            raise NumericalError("the inertia matrix used in the gains is singular or not finite")
+        Y = self.model._regressor(q, dq, ws.dqr, ws.ddqr)
+        if not _laws.mrac_output(self.gamma, self.adapt, self.force_compensation, ref.K, Mg, Cg,
+                                 Y, rho_hat, ws.s, ws.zero if tau_e is None else tau_e,
+                                 self._Ginv, self._gdiag, ws.KD, ws.tp, ws.tau, ws.rho_dot):
+            _check_finite("tau_a", ws.tau, self.model.joint_names)
+            _check_finite("rho_hat'", ws.rho_dot, self.model.parameter_names)
+
+    def diagnostics_into(self, ref: Reference, ws):
+        """``(lambda_min(sym K_D), D(t))`` of the last :meth:`step_into` (D from (32))."""
+        D = np.empty_like(ws.KD)
+        _laws.theorem2_damping(self.gamma, ref.K, ws.Mg, D)
+        return float(_nb.sym_min_eig(ws.KD, ws.S)), D
 
     def __call__(self, t, q, dq, ref: Reference, state, tau_e=None,
                  diagnostics: bool = True) -> ControlOutput:
@@ -240,27 +268,10 @@ class MRAC:
         then None and ``kd_min_eig`` NaN): simulators ask for them at logged samples only.
         """
         ws = self._workspace()
-        q = np.asarray(q, dtype=float)
-        dq = np.asarray(dq, dtype=float)
-        rho_hat = np.asarray(state, dtype=float)
-        Mg, Cg = self.gain_matrices(q, dq, rho_hat)
-        if not _laws.mrac_reference(self.gamma, self.include_lambda_dot, q, dq, ref.qd, ref.dqd,
-                                    ref.ddqd, Mg, Cg, ws.Minv, ws.work, ws.t1, ws.t2, ws.e, ws.de,
-                                    ws.dqr, ws.ddqr, ws.s):
-            raise NumericalError("the inertia matrix used in the gains is singular or not finite")
-        Y = self.model._regressor(q, dq, ws.dqr, ws.ddqr)
-        te = ws.zero if tau_e is None else np.asarray(tau_e, dtype=float)
-        if not _laws.mrac_output(self.gamma, self.adapt, self.force_compensation, ref.K, Mg, Cg,
-                                 Y, rho_hat, ws.s, te, self._Ginv, self._gdiag, ws.KD, ws.tp,
-                                 ws.tau, ws.rho_dot):
-            _check_finite("tau_a", ws.tau, self.model.joint_names)
-            _check_finite("rho_hat'", ws.rho_dot, self.model.parameter_names)
-        if diagnostics:
-            kdmin = float(_nb.sym_min_eig(ws.KD, ws.S))
-            D = np.empty_like(ws.KD)
-            _laws.theorem2_damping(self.gamma, ref.K, Mg, D)
-        else:
-            kdmin, D = float("nan"), None
+        te = None if tau_e is None else np.asarray(tau_e, dtype=float)
+        self.step_into(np.asarray(q, dtype=float), np.asarray(dq, dtype=float), ref,
+                       np.asarray(state, dtype=float), te, ws)
+        kdmin, D = self.diagnostics_into(ref, ws) if diagnostics else (float("nan"), None)
         return ControlOutput(ws.tau.copy(), ws.rho_dot.copy(), None, ws.s.copy(), kdmin, D)
 
     def lyapunov(self, q, dq, ref: Reference, state, M_plant, rho_true, out: ControlOutput) -> float:

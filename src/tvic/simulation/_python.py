@@ -112,15 +112,25 @@ def run_python(plant, controller, task, load, q0, dq0, state0, dt, n_steps, samp
     ctrl, fd, reference = controller, plant._forward_dynamics, cl.reference
     varying = plant_params is not None
 
-    def stage(t, q, dq, st):
-        # the hot path (three calls per step): the same as cl.control + cl.accel, inlined
-        if varying:
-            cl.at(t)
-        ref, te = reference(t)
-        out = ctrl(t, q, dq, ref, st, te, False)
-        if out.acc_gain is None:
-            return fd(q, dq, out.tau + te, cl.rho_p), out.dstate
-        return cl.accel(q, dq, out.tau, out.acc_gain, te), out.dstate
+    if hasattr(ctrl, "step_into"):  # the allocation-free path of the MRAC law
+        ws = ctrl.new_workspace()
+
+        def stage(t, q, dq, st):
+            # the hot path (three calls per step): what cl.control + cl.accel compute
+            if varying:
+                cl.at(t)
+            ref, te = reference(t)
+            ctrl.step_into(q, dq, ref, st, te, ws)
+            return fd(q, dq, ws.tau + te, cl.rho_p), ws.rho_dot.copy()
+    else:
+        def stage(t, q, dq, st):
+            if varying:
+                cl.at(t)
+            ref, te = reference(t)
+            out = ctrl(t, q, dq, ref, st, te, False)
+            if out.acc_gain is None:
+                return fd(q, dq, out.tau + te, cl.rho_p), out.dstate
+            return cl.accel(q, dq, out.tau, out.acc_gain, te), out.dstate
 
     every = max(1, n_steps // 200)
     for k in range(n_steps + 1):
