@@ -66,3 +66,12 @@ def test_cli_help_is_complete():
     assert r.exit_code == 0 and "reproduce" in r.output
     r = CliRunner().invoke(app, ["reproduce", "--help"])
     assert r.exit_code == 0 and "--out" in r.output and "report.md" in r.output
+
+
+def test_cli_version_and_unknown_command():
+    from tvic import __version__
+
+    r = CliRunner().invoke(app, ["--version"])
+    assert r.exit_code == 0 and __version__ in r.output
+    r = CliRunner().invoke(app, ["no-such-command"])
+    assert r.exit_code == 2

@@ -17,8 +17,9 @@ app = typer.Typer(
     rich_markup_mode="markdown",
 )
 
-@app.callback()
+@app.callback(invoke_without_command=True)
 def _root(
+    ctx: typer.Context,
     version: bool = typer.Option(False, "--version", help="Print the version and exit.", is_eager=True),
 ):
     """Adaptive time-varying impedance control (Liang et al. 2022)."""
@@ -26,6 +27,9 @@ def _root(
         from .. import __version__
 
         typer.echo(__version__)
+        raise typer.Exit(0)
+    if ctx.invoked_subcommand is None:
+        typer.echo(ctx.get_help())
         raise typer.Exit(0)
 
 
