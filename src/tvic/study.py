@@ -335,9 +335,4 @@ def metric_table_markdown(metrics: dict) -> str:
     return "\n".join(rows)
 
 
-def _json_default(o):
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    return str(o)
+from .simulation.result import _json_default  # noqa: E402  (one JSON encoder for results)
