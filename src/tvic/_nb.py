@@ -241,3 +241,10 @@ def all_finite(x):
         if not np.isfinite(x[i]):
             return False
     return True
+
+
+@kernel
+def subtract_into(a, b, out):
+    """``out = a - b`` for 1-D arrays."""
+    for i in range(a.shape[0]):
+        out[i] = a[i] - b[i]

@@ -241,7 +241,11 @@ class MRAC:
         """The law at one instant, results left in ``ws`` (``tau``, ``rho_dot``, ``s``,
         ``KD``, ``Mg``): the allocation-free path simulators use. ``q``, ``dq``, ``rho_hat``
         must be float64 arrays; the buffers are overwritten by the next call."""
-        Mg, Cg = self.gain_matrices(q, dq, rho_hat)
+        if self.gain_rho is None:
+            Mg, Cg = self.gain_matrices(q, dq, rho_hat)
+        else:  # (layout-agnostic kernels: no contiguity copies needed)
+            Mg = self.model._mass(q, self.gain_rho)
+            Cg = self.model._coriolis(q, dq, self.gain_rho)
         ws.Mg = Mg
         if not _laws.mrac_reference(self.gamma, self.include_lambda_dot, q, dq, ref.qd, ref.dqd,
                                     ref.ddqd, Mg, Cg, ws.Minv, ws.work, ws.t1, ws.t2, ws.e, ws.de,

@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import _nb
+from ..controllers import _laws
 from ..errors import NumericalError
 from . import _compiled as C
 from .result import SimulationResult
@@ -132,12 +133,46 @@ def run_python(plant, controller, task, load, q0, dq0, state0, dt, n_steps, samp
                 return fd(q, dq, out.tau + te, cl.rho_p), out.dstate
             return cl.accel(q, dq, out.tau, out.acc_gain, te), out.dstate
 
+    fast = hasattr(ctrl, "step_into") and not sampled
+    rho_err, tmpn, tmpp = np.empty(p), np.empty(n), np.empty(p)
     every = max(1, n_steps // 200)
     for k in range(n_steps + 1):
         t = k * dt
         if progress is not None and k % every == 0:
             progress(k, n_steps)
         try:
+            if fast:  # the MRAC law's own buffers; logged quantities copied out once
+                if varying:
+                    cl.at(t)
+                ref, te = reference(t)
+                ctrl.step_into(q, dq, ref, st, te, ws)
+                kd, D = ctrl.diagnostics_into(ref, ws)
+                tau = ws.tau.copy()
+                ddq = fd(q, dq, tau + te, cl.rho_p)
+                dst = ws.rho_dot.copy()
+                _nb.subtract_into(st, cl.rho_p, rho_err)
+                V = _laws.mrac_lyapunov(ws.s, plant._mass(q, cl.rho_p), rho_err, ctrl.Gamma, tmpn, tmpp)
+                for arr, val in zip(logs, (q, dq, ref.qd, ref.dqd, tau, te, st, ws.s, V, ref.K, D, kd)):
+                    arr[k] = val
+                if k == n_steps:
+                    break
+                th, t1 = (k + 0.5) * dt, (k + 1) * dt
+                h = 0.5 * dt
+                k1q, k1v, k1s = dq, ddq, dst
+                k2q, k2v, k2s = _substage(stage, th, q, dq, st, h, k1q, k1v, k1s)
+                k3q, k3v, k3s = _substage(stage, th, q, dq, st, h, k2q, k2v, k2s)
+                k4q, k4v, k4s = _substage(stage, t1, q, dq, st, dt, k3q, k3v, k3s)
+                q, dq, st = q.copy(), dq.copy(), st.copy()
+                _nb.rk4_combine(q, dt, k1q, k2q, k3q, k4q)
+                _nb.rk4_combine(dq, dt, k1v, k2v, k3v, k4v)
+                _nb.rk4_combine(st, dt, k1s, k2s, k3s, k4s)
+                if not (_nb.all_finite(q) and _nb.all_finite(dq) and _nb.all_finite(st)):
+                    for name, x in (("q", q), ("dq", dq), ("rho_hat", st)):
+                        j = _bad(x)
+                        if j >= 0:
+                            return _finish(logs, dt, k + 1, p, meta, "diverged",
+                                           _fail(plant, k + 1, name, j, dt))
+                continue
             ref, te, out = cl.control(t, q, dq, st)
             if sampled:
                 if k % hold == 0:
