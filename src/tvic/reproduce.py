@@ -16,7 +16,7 @@ from .controllers import comparison_controller
 from .paper import LOAD_WINDOW, PAPER_RMSE, TRACKING_END, paper_scenario
 
 VARIANTS = {"as_written": 1.0, "opposite_sign": -1.0}
-GAMMA_SWEEP = (40.0, 80.0, 160.0)          # Gamma = g I
+GAMMA_SWEEP = (10.0, 20.0, 40.0, 80.0, 160.0, 320.0)  # Gamma = g I
 SMALL_GAMMA_SWEEP = (0.002, 0.005, 0.01, 0.02, 0.04, 0.08, 0.16, 0.32)  # gamma
 
 
@@ -154,13 +154,19 @@ def _claims(results, metrics, studies) -> list:
     rp = [np.mean(G[k]["rmse_position"]) for k in keys]
     pk = [np.max(G[k]["peak_error"]) for k in keys]
     rt = [np.mean(G[k]["rmse_torque"]) for k in keys]
+    def trend(v, sign):
+        d = np.sign(np.diff(v))
+        return f"{int(np.sum(d == sign))} of {len(d)} steps go that way"
+
     add("Larger Gamma: larger position RMSE",
-        "Gamma " + ", ".join(keys) + f": mean RMSE {np.round(rp, 4).tolist()} rad",
-        "increasing", np.all(np.diff(rp) > 0))
+        "Gamma " + ", ".join(keys) + f": mean RMSE {np.round(rp, 4).tolist()} rad ({trend(rp, 1)})",
+        "increasing over the sweep", np.all(np.diff(rp) > 0))
     add("Larger Gamma: larger peak error",
-        f"max peak {np.round(pk, 4).tolist()} rad", "increasing", np.all(np.diff(pk) > 0))
+        f"max peak {np.round(pk, 4).tolist()} rad ({trend(pk, 1)})", "increasing over the sweep",
+        np.all(np.diff(pk) > 0))
     add("Larger Gamma: smaller torque RMSE",
-        f"mean torque RMSE {np.round(rt, 3).tolist()} Nm", "decreasing", np.all(np.diff(rt) < 0))
+        f"mean torque RMSE {np.round(rt, 3).tolist()} Nm ({trend(rt, -1)})", "decreasing over the sweep",
+        np.all(np.diff(rt) < 0))
     g = studies["gamma"]
     gk = sorted(g, key=float)
     gr = [np.mean(g[k]["rmse_position"]) if g[k]["status"] == "ok" else np.inf for k in gk]
