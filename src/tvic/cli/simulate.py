@@ -124,6 +124,27 @@ def _vec(v):
     return f"{v:.4g}"
 
 
+def theorem1_warnings(sc) -> list:
+    """Pre-run check of Theorem 1 for each MRAC controller with fixed-model gains
+    (:func:`tvic.certificates.warn_theorem1` along the desired motion); the messages."""
+    import warnings
+
+    from ..certificates import StabilityWarning, warn_theorem1
+    from ..controllers import MRAC
+
+    out = []
+    horizon = float(sc.sim["horizon"])
+    for label, ctrl in sc.controllers.items():
+        if not isinstance(ctrl, MRAC) or ctrl.gain_rho is None:
+            continue
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", StabilityWarning)
+            warn_theorem1(ctrl.model, sc.task, ctrl.gamma, ctrl.Gamma, ctrl.gain_rho,
+                          t_span=(0.0, horizon))
+        out += [f"{label}: {w.message}" for w in caught if issubclass(w.category, StabilityWarning)]
+    return out
+
+
 @app.command()
 def simulate(
     scenario: Path = typer.Argument(..., help="Scenario file (.toml, or .json).",
@@ -140,6 +161,10 @@ def simulate(
                                    "--set controllers.0.gamma=0.1"),
     figures: bool = typer.Option(True, "--figures/--no-figures", help="Write figures and "
                                  "embed them in report.md."),
+    precheck: bool = typer.Option(True, "--precheck/--no-precheck", help="Before running, warn "
+                                  "when an MRAC controller's gains (27) violate Theorem 1 "
+                                  "(K_D > 0) along the desired motion (tvic check does the full "
+                                  "set of conditions)."),
 ):
     """Run every controller of a scenario on the same plant, trajectory and loads.
 
@@ -154,6 +179,9 @@ def simulate(
     with user_errors(err):
         sc = load(scenario, set_, seed, horizon)
         out_dir = out if out is not None else Path("results") / sc.name
+        if precheck:
+            for msg in theorem1_warnings(sc):
+                err.print(f"[bold yellow]warning:[/] {escape(msg)}", soft_wrap=True)
         study = run_with_progress(sc, con, quiet)
         study.save(out_dir, figures=figures)
     con.print(metric_table(study))
