@@ -158,6 +158,12 @@ class MRAC:
     mass_floor : float
         With estimate-based gains, the smallest eigenvalue enforced on M(q; rho_hat)
         [kg m^2] (rho_hat(0) = 0 makes it singular).
+
+    Notes
+    -----
+    With estimate-based gains, ``Lambda' `` uses ``M' = C + C^T`` at rho_hat and leaves out
+    the term ``M(q; rho_hat')`` from the changing estimate (and the floor's shift), so
+    Theorem 1's identity then holds only approximately; with fixed ``gain_rho`` it is exact.
     """
 
     model: ManipulatorModel
