@@ -248,3 +248,21 @@ def subtract_into(a, b, out):
     """``out = a - b`` for 1-D arrays."""
     for i in range(a.shape[0]):
         out[i] = a[i] - b[i]
+
+
+@kernel
+def rk4_finish(q, dq, st, dt, k1q, k2q, k3q, k4q, k1v, k2v, k3v, k4v, k1s, k2s, k3s, k4s,
+               qn, dqn, stn):
+    """The RK4 update of ``(q, dq, st)`` into ``(qn, dqn, stn)``; True when all finite."""
+    c = dt / 6.0
+    ok = True
+    for i in range(q.shape[0]):
+        qn[i] = q[i] + c * (k1q[i] + 2.0 * k2q[i] + 2.0 * k3q[i] + k4q[i])
+        dqn[i] = dq[i] + c * (k1v[i] + 2.0 * k2v[i] + 2.0 * k3v[i] + k4v[i])
+        if not (np.isfinite(qn[i]) and np.isfinite(dqn[i])):
+            ok = False
+    for i in range(st.shape[0]):
+        stn[i] = st[i] + c * (k1s[i] + 2.0 * k2s[i] + 2.0 * k3s[i] + k4s[i])
+        if not np.isfinite(stn[i]):
+            ok = False
+    return ok

@@ -90,9 +90,29 @@ def _fail(plant, step, qname, index, dt):
                            plant.parameter_names)
 
 
-def _substage(stage, ts, q, dq, st, h, kq, kv, ks):
+def _row_width(n, p):
+    return 7 * n + p + 2 + 2 * n * n
+
+
+def _row_logs(rows, n, p):
+    """The signal arrays (views) of the row-major log ``rows`` (see the fast path)."""
+    widths = [n, n, n, n, n, n, p, n, 1, n * n, n * n, 1]
+    out, c = [], 0
+    for w in widths:
+        out.append(rows[:, c:c + w])
+        c += w
+    N = rows.shape[0]
+    out[8] = out[8][:, 0]
+    out[11] = out[11][:, 0]
+    out[9] = out[9].reshape(N, n, n)
+    out[10] = out[10].reshape(N, n, n)
+    return tuple(out)
+
+
+def _substage(stage, ts, q, dq, st, h, kq, kv, ks, buf=None):
     """One RK4 stage at ``x + h k``: returns the stage's (q', q'', state')."""
-    qs, dqs, sts = np.empty_like(q), np.empty_like(dq), np.empty_like(st)
+    qs, dqs, sts = buf if buf is not None else (np.empty_like(q), np.empty_like(dq),
+                                                np.empty_like(st))
     _nb.stage_state(q, dq, st, h, kq, kv, ks, qs, dqs, sts)
     ddq, dst = stage(ts, qs, dqs, sts)
     return dqs, ddq, dst
@@ -135,6 +155,9 @@ def run_python(plant, controller, task, load, q0, dq0, state0, dt, n_steps, samp
 
     fast = hasattr(ctrl, "step_into") and not sampled
     rho_err, tmpn, tmpp = np.empty(p), np.empty(n), np.empty(p)
+    if fast:
+        rows = np.zeros((n_steps + 1, _row_width(n, p)))
+        bufs = [(np.empty(n), np.empty(n), np.empty(p)) for _ in range(3)]
     every = max(1, n_steps // 200)
     for k in range(n_steps + 1):
         t = k * dt
@@ -152,26 +175,25 @@ def run_python(plant, controller, task, load, q0, dq0, state0, dt, n_steps, samp
                 dst = ws.rho_dot.copy()
                 _nb.subtract_into(st, cl.rho_p, rho_err)
                 V = _laws.mrac_lyapunov(ws.s, plant._mass(q, cl.rho_p), rho_err, ctrl.Gamma, tmpn, tmpp)
-                for arr, val in zip(logs, (q, dq, ref.qd, ref.dqd, tau, te, st, ws.s, V, ref.K, D, kd)):
-                    arr[k] = val
+                # one C-level copy of the whole row (twelve separate stores cost 16 us/step)
+                np.concatenate((q, dq, ref.qd, ref.dqd, tau, te, st, ws.s, (V,), ref.K.ravel(),
+                                D.ravel(), (kd,)), out=rows[k])
                 if k == n_steps:
                     break
                 th, t1 = (k + 0.5) * dt, (k + 1) * dt
                 h = 0.5 * dt
-                k1q, k1v, k1s = dq, ddq, dst
-                k2q, k2v, k2s = _substage(stage, th, q, dq, st, h, k1q, k1v, k1s)
-                k3q, k3v, k3s = _substage(stage, th, q, dq, st, h, k2q, k2v, k2s)
-                k4q, k4v, k4s = _substage(stage, t1, q, dq, st, dt, k3q, k3v, k3s)
-                q, dq, st = q.copy(), dq.copy(), st.copy()
-                _nb.rk4_combine(q, dt, k1q, k2q, k3q, k4q)
-                _nb.rk4_combine(dq, dt, k1v, k2v, k3v, k4v)
-                _nb.rk4_combine(st, dt, k1s, k2s, k3s, k4s)
-                if not (_nb.all_finite(q) and _nb.all_finite(dq) and _nb.all_finite(st)):
-                    for name, x in (("q", q), ("dq", dq), ("rho_hat", st)):
+                k2q, k2v, k2s = _substage(stage, th, q, dq, st, h, dq, ddq, dst, bufs[0])
+                k3q, k3v, k3s = _substage(stage, th, q, dq, st, h, k2q, k2v, k2s, bufs[1])
+                k4q, k4v, k4s = _substage(stage, t1, q, dq, st, dt, k3q, k3v, k3s, bufs[2])
+                qn, dqn, stn = np.empty(n), np.empty(n), np.empty(p)
+                if not _nb.rk4_finish(q, dq, st, dt, dq, k2q, k3q, k4q, ddq, k2v, k3v, k4v,
+                                      dst, k2s, k3s, k4s, qn, dqn, stn):
+                    for name, x in (("q", qn), ("dq", dqn), ("rho_hat", stn)):
                         j = _bad(x)
                         if j >= 0:
-                            return _finish(logs, dt, k + 1, p, meta, "diverged",
+                            return _finish(_row_logs(rows, n, p), dt, k + 1, p, meta, "diverged",
                                            _fail(plant, k + 1, name, j, dt))
+                q, dq, st = qn, dqn, stn
                 continue
             ref, te, out = cl.control(t, q, dq, st)
             if sampled:
@@ -183,6 +205,8 @@ def run_python(plant, controller, task, load, q0, dq0, state0, dt, n_steps, samp
                 ddq = cl.accel(q, dq, out.tau, out.acc_gain, te)
                 tau = out.tau if out.acc_gain is None else out.tau + out.acc_gain @ ddq
         except (NumericalError, np.linalg.LinAlgError) as exc:
+            if fast:
+                logs = _row_logs(rows, n, p)
             return _finish(logs, dt, k, p, meta, "diverged", f"diverged at step {k} (t = {t:.6g} s): {exc}")
         j = _bad(tau)
         if j >= 0:
@@ -225,6 +249,8 @@ def run_python(plant, controller, task, load, q0, dq0, state0, dt, n_steps, samp
             j = _bad(x)
             if j >= 0:
                 return _finish(logs, dt, k + 1, p, meta, "diverged", _fail(plant, k + 1, name, j, dt))
+    if fast:
+        logs = _row_logs(rows, n, p)
     return _finish(logs, dt, n_steps + 1, p, meta)
 
 
