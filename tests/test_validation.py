@@ -113,6 +113,12 @@ def test_other_arguments():
         simulate(PLANT, mb, SC.task, horizon=0.01, backend="compiled")
 
 
+def test_controller_model_must_match_the_plant():
+    other = Planar2R(g=9.81)  # 5 parameters
+    with pytest.raises(ValidationError, match="controller.model"):
+        simulate(PLANT, MRAC.paper(other), SC.task, horizon=0.01)
+
+
 def test_model_methods_validate(rng):
     with pytest.raises(ValidationError, match="q: expected shape"):
         PLANT.mass_matrix([0.1, 0.2, 0.3])

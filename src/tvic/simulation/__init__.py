@@ -99,8 +99,13 @@ def simulate(plant: ManipulatorModel, controller, task: ImpedanceTask, load: Pro
     if not isinstance(task, ImpedanceTask):
         raise ValidationError("task", "an ImpedanceTask", task)
     n = plant.n_dof
-    if task.n_dof != n or controller.model.n_dof != n:
+    if task.n_dof != n:
         raise ValidationError("task", f"{n} joints (the plant's)", task.n_dof)
+    if controller.model.n_dof != n or controller.model.n_params != plant.n_params:
+        raise ValidationError(
+            "controller.model", f"the plant's parameterisation ({n} joints, {plant.n_params} "
+            "parameters; V of Theorem 1 compares rho_hat with the plant's rho)",
+            f"{controller.model.n_dof} joints, {controller.model.n_params} parameters")
     if (isinstance(controller, ModelBased) and controller.damping_gamma is None
             and task.damping is None):
         raise ValidationError("task.damping", "a damping profile D(t) for the model-based law "
