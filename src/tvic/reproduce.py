@@ -53,29 +53,43 @@ class ReproduceSummary:
         return t
 
 
-def run_study():
-    """All runs of the reproduction. Returns ``(results, metrics, studies)``."""
+#: number of simulations in :func:`run_study` (for progress reporting)
+N_RUNS = 2 * len(VARIANTS) + len(GAMMA_SWEEP) + len(SMALL_GAMMA_SWEEP) + 2 * len(VARIANTS)
+
+
+def run_study(progress=None):
+    """All runs of the reproduction. Returns ``(results, metrics, studies)``.
+
+    ``progress(label)`` is called after each of the :data:`N_RUNS` simulations.
+    """
+    tick = progress or (lambda label: None)
     results, variants = {}, {}
     for v, sign in VARIANTS.items():
         sc = paper_scenario(sign)
         rm = sc.run(sc.mrac())
+        tick(f"{v}: mrac")
         rc = sc.run(sc.comparison())
+        tick(f"{v}: comparison")
         results[v] = {"mrac": rm, "comparison": rc}
         variants[v] = {"mrac": _metrics(rm, True), "comparison": _metrics(rc, False)}
     sc = paper_scenario(1.0)
     studies = {"Gamma": {}, "gamma": {}, "sensitivity": {}}
     for g in GAMMA_SWEEP:
         r = sc.run(sc.mrac(Gamma=g))
+        tick(f"Gamma = {g:g} I")
         studies["Gamma"][str(g)] = _metrics(r, True)
     for g in SMALL_GAMMA_SWEEP:
         r = sc.run(sc.mrac(gamma=g))
+        tick(f"gamma = {g:g}")
         studies["gamma"][str(g)] = _metrics(r, True)
     # readings of the unstated details, reported openly (not used to tune anything)
     for v, sign in VARIANTS.items():
         s2 = paper_scenario(sign)
         r = s2.run(s2.mrac(include_lambda_dot=False))
+        tick(f"{v}: mrac without Lambda'")
         studies["sensitivity"][f"mrac_without_lambda_dot/{v}"] = _metrics(r, True)
         r = s2.run(comparison_controller(s2.plant, 0.04, damping_rho=np.zeros(3)))
+        tick(f"{v}: comparison, zero-model damping")
         studies["sensitivity"][f"comparison_damping_from_zero_model/{v}"] = _metrics(r, False)
     return results, {"variants": variants}, studies
 
@@ -212,13 +226,13 @@ def _figures(results, out: Path) -> list:
     return paths
 
 
-def reproduce_paper(out="results/paper") -> ReproduceSummary:
+def reproduce_paper(out="results/paper", progress=None) -> ReproduceSummary:
     """Run the reproduction and write ``report.md``, ``metrics.json`` and the figures."""
     from .report import write_report
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    results, metrics, studies = run_study()
+    results, metrics, studies = run_study(progress)
     claims = _claims(results, metrics, studies)
     figures = _figures(results, out)
     data = dict(metrics)

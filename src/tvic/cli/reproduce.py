@@ -18,11 +18,15 @@ def reproduce(
     controllers): PNG figures 1-8 and V(t), report.md with the paper's numbers beside ours,
     and metrics.json."""
     from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from ..reproduce import reproduce_paper
+    from ..reproduce import N_RUNS, reproduce_paper
 
     console = Console(quiet=quiet)
-    with console.status("simulating the paper's scenario (first run compiles, ~30 s)"):
-        summary = reproduce_paper(out)
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TimeElapsedColumn(), console=console, disable=quiet) as bar:
+        task = bar.add_task("paper scenario (the first run compiles, ~30 s)", total=N_RUNS)
+        summary = reproduce_paper(out, progress=lambda label: bar.update(
+            task, advance=1, description=label))
     console.print(summary.table())
     console.print(f"wrote {out}/report.md, {out}/metrics.json and {len(summary.figures)} figures")
