@@ -101,13 +101,8 @@ class LeanStep:
 def _lean_helpers():
     from numba import njit
 
-    @njit(cache=True)
     def stage_state(q, dq, st, kq, kv, ks, h, qo, vo, so):
-        for i in range(q.shape[0]):
-            qo[i] = q[i] + h * kq[i]
-            vo[i] = dq[i] + h * kv[i]
-        for i in range(st.shape[0]):
-            so[i] = st[i] + h * ks[i]
+        _nb.stage_state(q, dq, st, h, kq, kv, ks, qo, vo, so)  # tvic's own helper
 
     @njit(cache=True)
     def accumulate(X, k, w):

@@ -137,3 +137,21 @@ def status_from(lower: float, best: float, bounded: bool, complete: bool) -> str
     if bounded and lower > 0:
         return "pass"
     return "unknown"
+
+
+class ConditionSet:
+    """Mixin for certificates holding ``conditions`` (a tuple of :class:`ConditionResult`)."""
+
+    def condition(self, key: str) -> "ConditionResult":
+        for c in self.conditions:
+            if c.key == key:
+                return c
+        raise KeyError(key)
+
+    @property
+    def passed(self) -> bool:
+        return all(c.passed for c in self.conditions)
+
+    @property
+    def rows(self) -> list:
+        return [c.row() for c in self.conditions]

@@ -35,7 +35,7 @@ import numpy as np
 from .. import _validate as V
 from ..errors import ValidationError
 from ..models.base import ManipulatorModel
-from ._base import ConditionResult, Row, jsonable, status_from, sym_eig_extremes
+from ._base import ConditionSet, ConditionResult, Row, jsonable, status_from, sym_eig_extremes
 from ._bnb import certified_min
 from ._signals import MatrixSchedule, eval_segment, pieces_of
 
@@ -108,7 +108,7 @@ class ConfigurationBox:
 
 
 @dataclass(frozen=True, eq=False)
-class MracCertificate:
+class MracCertificate(ConditionSet):
     """Verdict on Theorem 1's assumptions under the Theorem 2 gains.
 
     Attributes
@@ -126,20 +126,6 @@ class MracCertificate:
     gamma: float
     t_span: tuple
     notes: tuple = ()
-
-    def condition(self, key: str) -> ConditionResult:
-        for c in self.conditions:
-            if c.key == key:
-                return c
-        raise KeyError(key)
-
-    @property
-    def passed(self) -> bool:
-        return all(c.passed for c in self.conditions)
-
-    @property
-    def rows(self) -> list[Row]:
-        return [c.row() for c in self.conditions]
 
     def series(self):
         c = self.condition("kd")

@@ -32,7 +32,7 @@ import numpy as np
 
 from .. import _validate as V
 from ..errors import ValidationError
-from ._base import ConditionResult, Row, jsonable, status_from, sym_eig_extremes
+from ._base import ConditionSet, ConditionResult, Row, jsonable, status_from, sym_eig_extremes
 from ._bnb import EPS, _initial_grid, certified_min
 from ._signals import MatrixSchedule, pieces_of
 
@@ -243,7 +243,7 @@ def _omega(p: _Problem, *, n_samples, rtol, max_evals) -> ConditionResult:
 
 # ---------------------------------------------------------------------------- results
 @dataclass(frozen=True, eq=False)
-class ScheduleCertificate:
+class ScheduleCertificate(ConditionSet):
     """Verdict on conditions (3) for one ``alpha`` over ``t_span``.
 
     Attributes
@@ -265,12 +265,6 @@ class ScheduleCertificate:
     alpha_interval: "AlphaInterval | None" = None
     notes: tuple = ()
 
-    def condition(self, key: str) -> ConditionResult:
-        for c in self.conditions:
-            if c.key == key:
-                return c
-        raise KeyError(key)
-
     @property
     def Omega(self) -> float:
         """Sampled ``sup ||K'(t)||_2`` [Nm/(rad s)] (NaN if not computed)."""
@@ -288,16 +282,8 @@ class ScheduleCertificate:
             return float("nan")
 
     @property
-    def passed(self) -> bool:
-        return all(c.passed for c in self.conditions)
-
-    @property
     def certified(self) -> bool:
         return all(c.certified for c in self.conditions)
-
-    @property
-    def rows(self) -> list[Row]:
-        return [c.row() for c in self.conditions]
 
     def series(self):
         """``[(name, t, margin)]`` of the time-dependent conditions (for plots)."""
