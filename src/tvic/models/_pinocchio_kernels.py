@@ -5,10 +5,10 @@ arithmetic steps between Pinocchio calls are done in one compiled call each.
 """
 from __future__ import annotations
 
-from .._nb import njit
+from .._nb import kernel
 
 
-@njit
+@kernel
 def polarisation_args(v, w, half_sum, half_diff):
     """``half_sum = (v + w) / 2``, ``half_diff = (v - w) / 2`` (the velocity arguments of the
     two-call Slotine-Li regressor)."""
@@ -17,7 +17,7 @@ def polarisation_args(v, w, half_sum, half_diff):
         half_diff[i] = 0.5 * (v[i] - w[i])
 
 
-@njit
+@kernel
 def subtract_inplace(A, B):
     """``A -= B`` for 2-D arrays of the same shape."""
     m, n = A.shape

@@ -35,6 +35,20 @@ class ModelKernels(NamedTuple):
     dynamics: object  #: M, C and N in one call
 
 
+class BoundDynamics(NamedTuple):
+    """A model's dynamics at fixed parameters (:meth:`ManipulatorModel._bind`).
+
+    Each callable takes validated float64 arrays of shape (n_dof,) and returns a new array
+    (or one the next call overwrites, for Pinocchio models: copy what you keep).
+    """
+
+    rho: np.ndarray         #: the parameters, shape (n_params,) (a private copy: do not modify)
+    mass: object            #: ``mass(q)`` -> M, shape (n_dof, n_dof) [kg m^2]
+    coriolis: object        #: ``coriolis(q, dq)`` -> C, shape (n_dof, n_dof) [kg m^2/s]
+    gravity: object         #: ``gravity(q)`` -> N, shape (n_dof,) [Nm]
+    forward_dynamics: object  #: ``forward_dynamics(q, dq, tau)`` -> q'', shape (n_dof,) [rad/s^2]
+
+
 class ManipulatorModel(ABC):
     """Rigid serial manipulator :math:`M(q)\\ddot q + C(q,\\dot q)\\dot q + N(q) - \\tau_e = \\tau_a`.
 
@@ -123,6 +137,21 @@ class ManipulatorModel(ABC):
         """``M^{-1}(tau - C dq - N)`` on validated arrays (models may override, e.g. ABA)."""
         return np.linalg.solve(self._mass(q, rho),
                                tau - self._coriolis(q, dq, rho) @ dq - self._gravity(q, rho))
+
+    def _bind(self, rho) -> "BoundDynamics":
+        """The dynamics at the fixed parameters ``rho`` (validated float64, shape
+        (n_params,)), for engines that evaluate them at every RK4 stage: M, C, N and the
+        forward dynamics as plain callables, without the per-call parameter lookup.
+        Models override it with a faster binding (Pinocchio: the functions bound to their
+        model and data)."""
+        rho = np.array(rho, dtype=float)  # a private copy (compiled kernels need it writeable)
+        return BoundDynamics(
+            rho,
+            lambda q: self._mass(q, rho),
+            lambda q, dq: self._coriolis(q, dq, rho),
+            lambda q: self._gravity(q, rho),
+            lambda q, dq, tau: self._forward_dynamics(q, dq, tau, rho),
+        )
 
     def kinetic_energy(self, q, dq, rho=None) -> float:
         q, dq = self._q("q", q), self._q("dq", dq)

@@ -57,6 +57,7 @@ from __future__ import annotations
 import math
 import xml.etree.ElementTree as ET
 from collections import OrderedDict
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -64,7 +65,7 @@ import numpy as np
 from .. import _validate as V
 from ..errors import MissingDependencyError, ValidationError
 from . import _pinocchio_kernels as _k
-from .base import ManipulatorModel
+from .base import BoundDynamics, ManipulatorModel
 
 __all__ = ["PinocchioModel", "URDFError", "SUPPORTED_JOINTS", "PARAMETER_FIELDS"]
 
@@ -527,6 +528,18 @@ class PinocchioModel(ManipulatorModel):
             return self._pin.aba(m, d, q, dq, tau)
         return np.linalg.solve(self._mass(q, rho), tau - self._coriolis(q, dq, rho) @ dq
                                - self._gravity(q, rho))
+
+    def _bind(self, rho):
+        """Pinocchio's CRBA, Coriolis, gravity and ABA bound to the model and data at
+        ``rho`` (no parameter lookup per call; each call returns a new array)."""
+        rho = np.array(rho, dtype=float)
+        m, d, off = self._workspace(rho)
+        if off is not None or not self._crba_full:
+            return super()._bind(rho)
+        rho.setflags(write=False)
+        pin = self._pin
+        return BoundDynamics(rho, partial(pin.crba, m, d), partial(pin.computeCoriolisMatrix, m, d),
+                             partial(pin.computeGeneralizedGravity, m, d), partial(pin.aba, m, d))
 
     def _regressor(self, q, dq, w, a):
         # Y = R(q, (v+w)/2, a) - R0(q, (v-w)/2, 0): two Pinocchio calls (module docstring)
