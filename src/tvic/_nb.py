@@ -251,18 +251,52 @@ def subtract_into(a, b, out):
 
 
 @kernel
-def rk4_finish(q, dq, st, dt, k1q, k2q, k3q, k4q, k1v, k2v, k3v, k4v, k1s, k2s, k3s, k4s,
-               qn, dqn, stn):
-    """The RK4 update of ``(q, dq, st)`` into ``(qn, dqn, stn)``; True when all finite."""
-    c = dt / 6.0
+def add_into(a, b, out):
+    """``out = a + b`` for 1-D arrays."""
+    for i in range(a.shape[0]):
+        out[i] = a[i] + b[i]
+
+
+@kernel
+def rk4_stage(q, dq, st, kq, kv, ks, w, h, first, Aq, Av, As, qs, dqs, sts):
+    """One RK4 stage's bookkeeping, in place and without allocation.
+
+    With ``k = (kq, kv, ks)`` the derivative of ``(q, dq, st)`` at this stage: accumulates
+    ``A += w k`` (``A = x + w k`` when ``first``) and writes the next stage's state
+    ``x + h k`` into ``(qs, dqs, sts)``. ``kq`` may be ``dqs`` itself (each entry is read
+    before it is overwritten).
+    """
+    for i in range(q.shape[0]):
+        a = kq[i]
+        b = kv[i]
+        if first:
+            Aq[i] = q[i] + w * a
+            Av[i] = dq[i] + w * b
+        else:
+            Aq[i] += w * a
+            Av[i] += w * b
+        qs[i] = q[i] + h * a
+        dqs[i] = dq[i] + h * b
+    for i in range(st.shape[0]):
+        c = ks[i]
+        if first:
+            As[i] = st[i] + w * c
+        else:
+            As[i] += w * c
+        sts[i] = st[i] + h * c
+
+
+@kernel
+def rk4_last(kq, kv, ks, w, Aq, Av, As, q, dq, st):
+    """The last RK4 stage: ``(q, dq, st) = A + w k`` in place; True when all finite."""
     ok = True
     for i in range(q.shape[0]):
-        qn[i] = q[i] + c * (k1q[i] + 2.0 * k2q[i] + 2.0 * k3q[i] + k4q[i])
-        dqn[i] = dq[i] + c * (k1v[i] + 2.0 * k2v[i] + 2.0 * k3v[i] + k4v[i])
-        if not (np.isfinite(qn[i]) and np.isfinite(dqn[i])):
+        q[i] = Aq[i] + w * kq[i]
+        dq[i] = Av[i] + w * kv[i]
+        if not (np.isfinite(q[i]) and np.isfinite(dq[i])):
             ok = False
     for i in range(st.shape[0]):
-        stn[i] = st[i] + c * (k1s[i] + 2.0 * k2s[i] + 2.0 * k3s[i] + k4s[i])
-        if not np.isfinite(stn[i]):
+        st[i] = As[i] + w * ks[i]
+        if not np.isfinite(st[i]):
             ok = False
     return ok

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import threading
 import weakref
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from types import SimpleNamespace
 from typing import NamedTuple
 
@@ -86,6 +86,29 @@ class ImpedanceTask:
         if self.damping is not None:
             parts.append(self.damping.breakpoints)
         return np.unique(np.concatenate(parts))
+
+    def reference_buffer(self):
+        """``(ref, fill)``: a :class:`Reference` of new arrays and ``fill(t)``, which
+        overwrites them in place with the task at ``t`` (float, [s]) and allocates nothing.
+        Simulators use it at every RK4 stage; copy what you keep."""
+        n = self.n_dof
+        z = np.zeros
+        ref = Reference(z(n), z(n), z(n), z((n, n)), z((n, n)),
+                        None if self.damping is None else z((n, n)))
+        f1 = self.trajectory.signal.evaluator(ref.qd, ref.dqd, ref.ddqd)
+        f2 = self.stiffness.signal.evaluator(ref.K, ref.dK, z((n, n)))
+        if self.damping is None:
+            def fill(t):
+                f1(t)
+                f2(t)
+        else:
+            f3 = self.damping.signal.evaluator(ref.D, z((n, n)), z((n, n)))
+
+            def fill(t):
+                f1(t)
+                f2(t)
+                f3(t)
+        return ref, fill
 
     def reference(self, t: float) -> Reference:
         qd, dqd, ddqd = self.trajectory.evaluate(t)
@@ -228,10 +251,13 @@ class MRAC:
         last result)."""
         n, p = self.model.n_dof, self.model.n_params
         z = np.zeros
+        gain = None if self.gain_rho is None else self.model._bind(self.gain_rho)
         return SimpleNamespace(
             Minv=z((n, n)), work=z((n, 2 * n)), t1=z(n), t2=z(n), e=z(n), de=z(n), dqr=z(n),
-            ddqr=z(n), s=z(n), KD=z((n, n)), S=z((n, n)), tp=z(p), tau=z(n), rho_dot=z(p),
-            zero=z(n), Mg=None)
+            ddqr=z(n), s=z(n), KD=z((n, n)), S=z((n, n)), D=z((n, n)), tp=z(p), tau=z(n),
+            rho_dot=z(p), zero=z(n), Mg=None,
+            mass=None if gain is None else gain.mass,
+            coriolis=None if gain is None else gain.coriolis)
 
     def _workspace(self):
         """Buffers reused across calls (per thread); never part of the controller's state."""
@@ -247,11 +273,11 @@ class MRAC:
         """The law at one instant, results left in ``ws`` (``tau``, ``rho_dot``, ``s``,
         ``KD``, ``Mg``): the allocation-free path simulators use. ``q``, ``dq``, ``rho_hat``
         must be float64 arrays; the buffers are overwritten by the next call."""
-        if self.gain_rho is None:
+        if ws.mass is None:
             Mg, Cg = self.gain_matrices(q, dq, rho_hat)
-        else:  # (layout-agnostic kernels: no contiguity copies needed)
-            Mg = self.model._mass(q, self.gain_rho)
-            Cg = self.model._coriolis(q, dq, self.gain_rho)
+        else:  # the gain model bound once (layout-agnostic kernels: no contiguity copies)
+            Mg = ws.mass(q)
+            Cg = ws.coriolis(q, dq)
         ws.Mg = Mg
         if not _laws.mrac_reference(self.gamma, self.include_lambda_dot, q, dq, ref.qd, ref.dqd,
                                     ref.ddqd, Mg, Cg, ws.Minv, ws.work, ws.t1, ws.t2, ws.e, ws.de,
@@ -265,10 +291,10 @@ class MRAC:
             _check_finite("rho_hat'", ws.rho_dot, self.model.parameter_names)
 
     def diagnostics_into(self, ref: Reference, ws):
-        """``(lambda_min(sym K_D), D(t))`` of the last :meth:`step_into` (D from (32))."""
-        D = np.empty_like(ws.KD)
-        _laws.theorem2_damping(self.gamma, ref.K, ws.Mg, D)
-        return float(_nb.sym_min_eig(ws.KD, ws.S)), D
+        """``(lambda_min(sym K_D), D(t))`` of the last :meth:`step_into` (D from (32), left
+        in ``ws.D``: the next call overwrites it)."""
+        _laws.theorem2_damping(self.gamma, ref.K, ws.Mg, ws.D)
+        return float(_nb.sym_min_eig(ws.KD, ws.S)), ws.D
 
     def __call__(self, t, q, dq, ref: Reference, state, tau_e=None,
                  diagnostics: bool = True) -> ControlOutput:
@@ -282,13 +308,14 @@ class MRAC:
         self.step_into(np.asarray(q, dtype=float), np.asarray(dq, dtype=float), ref,
                        np.asarray(state, dtype=float), te, ws)
         kdmin, D = self.diagnostics_into(ref, ws) if diagnostics else (float("nan"), None)
-        return ControlOutput(ws.tau.copy(), ws.rho_dot.copy(), None, ws.s.copy(), kdmin, D)
+        return ControlOutput(ws.tau.copy(), ws.rho_dot.copy(), None, ws.s.copy(), kdmin,
+                             None if D is None else D.copy())
 
     def lyapunov(self, q, dq, ref: Reference, state, M_plant, rho_true, out: ControlOutput) -> float:
         """Theorem 1's V at this instant (needs the plant's M and true rho)."""
         err = np.ascontiguousarray(state - rho_true)
         return float(_laws.mrac_lyapunov(out.s, np.ascontiguousarray(M_plant), err, self.Gamma,
-                                         np.empty(len(q)), np.empty(len(err))))
+                                         self._gdiag, np.empty(len(q)), np.empty(len(err))))
 
 
 @dataclass(frozen=True, eq=False)

@@ -177,12 +177,17 @@ def model_based_law(e, de, dqd, ddqd, K, D, H, Mh, Ch, Nh, tau0, A):
 
 
 @kernel
-def mrac_lyapunov(s, M, rho_err, Gamma, tmp_n, tmp_p):
-    """Theorem 1's ``V = 1/2 (s^T M s + rho~^T Gamma rho~)`` with ``M`` the plant's."""
+def mrac_lyapunov(s, M, rho_err, Gamma, gdiag, tmp_n, tmp_p):
+    """Theorem 1's ``V = 1/2 (s^T M s + rho~^T Gamma rho~)`` with ``M`` the plant's;
+    ``gdiag``: ``Gamma`` is diagonal (only its diagonal is read, O(p) instead of O(p^2))."""
     matvec_into(M, s, tmp_n)
     v = 0.0
     for i in range(s.shape[0]):
         v += s[i] * tmp_n[i]
+    if gdiag:
+        for k in range(rho_err.shape[0]):
+            v += Gamma[k, k] * rho_err[k] * rho_err[k]
+        return 0.5 * v
     matvec_into(Gamma, rho_err, tmp_p)
     for k in range(rho_err.shape[0]):
         v += rho_err[k] * tmp_p[k]

@@ -150,7 +150,7 @@ def _log(k, kind, ci, cf, fns, rho_p, rho_m, Gamma, Hin, q, dq, rho, qd, dqd, ta
     if kind == KIND_MRAC:
         for i in range(p):
             rho_err[i] = rho[i] - rho_p[i]
-        L_V[k] = _laws.mrac_lyapunov(s, Mlog, rho_err, Gamma, tmpn, tmpp)
+        L_V[k] = _laws.mrac_lyapunov(s, Mlog, rho_err, Gamma, ci[I_GDIAG] != 0, tmpn, tmpp)
     elif ci[I_H_MODEL]:
         mass(q, rho_m, Mlog)
         L_V[k] = _laws.remark1_lyapunov(cf[F_ALPHA], e, de, Mlog, K, Dout)
