@@ -118,10 +118,133 @@ def _substage(stage, ts, q, dq, st, h, kq, kv, ks, buf=None):
     return dqs, ddq, dst
 
 
+class _Slot:
+    """A reference and load of the task at one time, in buffers ``fill(t)`` overwrites."""
+
+    def __init__(self, task, load):
+        self.ref, fill_ref = task.reference_buffer()
+        n = task.n_dof
+        self.te = np.zeros(n)
+        fill_load = load.signal.evaluator(self.te, np.zeros(n), np.zeros(n))
+
+        def fill(t):
+            fill_ref(t)
+            fill_load(t)
+
+        self.fill = fill
+
+
+class _Plant:
+    """The plant's dynamics bound to its parameters, rebound when ``plant_params(t)``
+    changes them (a payload picked up mid-run)."""
+
+    def __init__(self, plant, plant_params):
+        self.plant, self.params = plant, plant_params
+        self._bound = {}
+        self.bind(plant.parameters())
+
+    def bind(self, rho):
+        key = rho.tobytes()
+        b = self._bound.get(key)
+        if b is None:
+            b = self._bound[key] = self.plant._bind(rho)
+        self.rho, self.mass, self.fd = b.rho, b.mass, b.forward_dynamics
+
+    def at(self, t):
+        if self.params is not None:
+            rho = np.ascontiguousarray(self.params(t), dtype=float)
+            if rho.tobytes() != self.rho.tobytes():
+                self.bind(rho)
+
+
+def _run_mrac(plant, ctrl, task, load, q0, dq0, state0, dt, n_steps, meta, plant_params,
+              progress):
+    """RK4 of the plant under a controller with ``step_into`` (the MRAC law), the law
+    evaluated at every stage.
+
+    Allocation-free bookkeeping: the law's buffers (:meth:`MRAC.step_into`), the
+    references of the two stage times of a step in buffers (stage 4's is the next step's
+    stage 1), the plant and the gain model bound to their parameters, and one compiled
+    call per stage for the RK4 sums. Each logged row is written with one C-level copy.
+    """
+    n, p = plant.n_dof, state0.size
+    ws = ctrl.new_workspace()
+    step_into, diagnostics = ctrl.step_into, ctrl.diagnostics_into
+    G, H = _Slot(task, load), _Slot(task, load)  # grid time t_k and half time t_k + dt/2
+    refG, teG, refH, teH = G.ref, G.te, H.ref, H.te
+    sig = load.signal
+    zero_load = not (np.any(sig.poly) or np.any(sig.sins[..., 0]))
+    pl = _Plant(plant, plant_params)
+    varying = plant_params is not None
+    q, dq, st = q0.copy(), dq0.copy(), state0.copy()
+    qs, vs, ss = np.empty(n), np.empty(n), np.empty(p)
+    Aq, Av, As = np.empty(n), np.empty(n), np.empty(p)
+    tau_app, rho_err, tmpn, tmpp = np.empty(n), np.empty(p), np.empty(n), np.empty(p)
+    rows = np.zeros((n_steps + 1, _row_width(n, p)))
+    Gamma, gdiag = ctrl.Gamma, ctrl._gdiag
+    stage, last, add, sub, lyap = (_nb.rk4_stage, _nb.rk4_last, _nb.add_into, _nb.subtract_into,
+                                   _laws.mrac_lyapunov)
+    h, w1, w2 = 0.5 * dt, dt / 6.0, dt / 3.0
+
+    def accel(qx, vx, sx, ref, te):
+        """The law at a stage (left in ``ws``) and the plant's acceleration under it."""
+        step_into(qx, vx, ref, sx, te, ws)
+        if zero_load:
+            return pl.fd(qx, vx, ws.tau)
+        add(ws.tau, te, tau_app)  # the torque on the plant: the law's plus the load
+        return pl.fd(qx, vx, tau_app)
+
+    def enter(slot, t):
+        """Task, load and plant parameters at the stage time ``t``."""
+        slot.fill(t)
+        if varying:
+            pl.at(t)
+
+    every = max(1, n_steps // 200)
+    enter(G, 0.0)
+    k = 0
+    try:
+        for k in range(n_steps + 1):
+            if progress is not None and k % every == 0:
+                progress(k, n_steps)
+            # stage 1 at t_k = k dt (entered by the previous step's stage 4), logged
+            ddq = accel(q, dq, st, refG, teG)
+            kd, D = diagnostics(refG, ws)
+            sub(st, pl.rho, rho_err)
+            V = lyap(ws.s, pl.mass(q), rho_err, Gamma, gdiag, tmpn, tmpp)
+            np.concatenate((q, dq, refG.qd, refG.dqd, ws.tau, teG, st, ws.s, (V,), refG.K.ravel(),
+                            D.ravel(), (kd,)), out=rows[k])
+            if k == n_steps:
+                break
+            stage(q, dq, st, dq, ddq, ws.rho_dot, w1, h, True, Aq, Av, As, qs, vs, ss)
+            # stages 2 and 3 at t_k + dt/2 (the exact grid time (k + 1/2) dt)
+            enter(H, (k + 0.5) * dt)
+            ddq = accel(qs, vs, ss, refH, teH)
+            stage(q, dq, st, vs, ddq, ws.rho_dot, w2, h, False, Aq, Av, As, qs, vs, ss)
+            ddq = accel(qs, vs, ss, refH, teH)
+            stage(q, dq, st, vs, ddq, ws.rho_dot, w2, dt, False, Aq, Av, As, qs, vs, ss)
+            # stage 4 at t_{k+1}; its reference is the next step's stage 1
+            enter(G, (k + 1) * dt)
+            ddq = accel(qs, vs, ss, refG, teG)
+            if not last(vs, ddq, ws.rho_dot, w1, Aq, Av, As, q, dq, st):
+                for name, x in (("q", q), ("dq", dq), ("rho_hat", st)):
+                    j = _bad(x)
+                    if j >= 0:
+                        return _finish(_row_logs(rows, n, p), dt, k + 1, p, meta, "diverged",
+                                       _fail(plant, k + 1, name, j, dt))
+    except (NumericalError, np.linalg.LinAlgError) as exc:
+        return _finish(_row_logs(rows, n, p), dt, k, p, meta, "diverged",
+                       f"diverged at step {k} (t = {k * dt:.6g} s): {exc}")
+    return _finish(_row_logs(rows, n, p), dt, n_steps + 1, p, meta)
+
+
 def run_python(plant, controller, task, load, q0, dq0, state0, dt, n_steps, sampled, hold, meta,
                plant_params=None, progress=None):
     from . import _alloc_logs
 
+    if hasattr(controller, "step_into") and not sampled:
+        return _run_mrac(plant, controller, task, load, q0, dq0, state0, dt, n_steps, meta,
+                         plant_params, progress)
     cl = _Closed(plant, controller, task, load, plant_params)
     n, p = plant.n_dof, state0.size
     logs = _alloc_logs(n_steps + 1, n, max(p, 1))
@@ -133,68 +256,21 @@ def run_python(plant, controller, task, load, q0, dq0, state0, dt, n_steps, samp
     ctrl, fd, reference = controller, plant._forward_dynamics, cl.reference
     varying = plant_params is not None
 
-    if hasattr(ctrl, "step_into"):  # the allocation-free path of the MRAC law
-        ws = ctrl.new_workspace()
+    def stage(t, q, dq, st):
+        if varying:
+            cl.at(t)
+        ref, te = reference(t)
+        out = ctrl(t, q, dq, ref, st, te, False)
+        if out.acc_gain is None:
+            return fd(q, dq, out.tau + te, cl.rho_p), out.dstate
+        return cl.accel(q, dq, out.tau, out.acc_gain, te), out.dstate
 
-        def stage(t, q, dq, st):
-            # the hot path (three calls per step): what cl.control + cl.accel compute
-            if varying:
-                cl.at(t)
-            ref, te = reference(t)
-            ctrl.step_into(q, dq, ref, st, te, ws)
-            return fd(q, dq, ws.tau + te, cl.rho_p), ws.rho_dot.copy()
-    else:
-        def stage(t, q, dq, st):
-            if varying:
-                cl.at(t)
-            ref, te = reference(t)
-            out = ctrl(t, q, dq, ref, st, te, False)
-            if out.acc_gain is None:
-                return fd(q, dq, out.tau + te, cl.rho_p), out.dstate
-            return cl.accel(q, dq, out.tau, out.acc_gain, te), out.dstate
-
-    fast = hasattr(ctrl, "step_into") and not sampled
-    rho_err, tmpn, tmpp = np.empty(p), np.empty(n), np.empty(p)
-    if fast:
-        rows = np.zeros((n_steps + 1, _row_width(n, p)))
-        bufs = [(np.empty(n), np.empty(n), np.empty(p)) for _ in range(3)]
     every = max(1, n_steps // 200)
     for k in range(n_steps + 1):
         t = k * dt
         if progress is not None and k % every == 0:
             progress(k, n_steps)
         try:
-            if fast:  # the MRAC law's own buffers; logged quantities copied out once
-                if varying:
-                    cl.at(t)
-                ref, te = reference(t)
-                ctrl.step_into(q, dq, ref, st, te, ws)
-                kd, D = ctrl.diagnostics_into(ref, ws)
-                tau = ws.tau.copy()
-                ddq = fd(q, dq, tau + te, cl.rho_p)
-                dst = ws.rho_dot.copy()
-                _nb.subtract_into(st, cl.rho_p, rho_err)
-                V = _laws.mrac_lyapunov(ws.s, plant._mass(q, cl.rho_p), rho_err, ctrl.Gamma, tmpn, tmpp)
-                # one C-level copy of the whole row (twelve separate stores cost 16 us/step)
-                np.concatenate((q, dq, ref.qd, ref.dqd, tau, te, st, ws.s, (V,), ref.K.ravel(),
-                                D.ravel(), (kd,)), out=rows[k])
-                if k == n_steps:
-                    break
-                th, t1 = (k + 0.5) * dt, (k + 1) * dt
-                h = 0.5 * dt
-                k2q, k2v, k2s = _substage(stage, th, q, dq, st, h, dq, ddq, dst, bufs[0])
-                k3q, k3v, k3s = _substage(stage, th, q, dq, st, h, k2q, k2v, k2s, bufs[1])
-                k4q, k4v, k4s = _substage(stage, t1, q, dq, st, dt, k3q, k3v, k3s, bufs[2])
-                qn, dqn, stn = np.empty(n), np.empty(n), np.empty(p)
-                if not _nb.rk4_finish(q, dq, st, dt, dq, k2q, k3q, k4q, ddq, k2v, k3v, k4v,
-                                      dst, k2s, k3s, k4s, qn, dqn, stn):
-                    for name, x in (("q", qn), ("dq", dqn), ("rho_hat", stn)):
-                        j = _bad(x)
-                        if j >= 0:
-                            return _finish(_row_logs(rows, n, p), dt, k + 1, p, meta, "diverged",
-                                           _fail(plant, k + 1, name, j, dt))
-                q, dq, st = qn, dqn, stn
-                continue
             ref, te, out = cl.control(t, q, dq, st)
             if sampled:
                 if k % hold == 0:
@@ -205,8 +281,6 @@ def run_python(plant, controller, task, load, q0, dq0, state0, dt, n_steps, samp
                 ddq = cl.accel(q, dq, out.tau, out.acc_gain, te)
                 tau = out.tau if out.acc_gain is None else out.tau + out.acc_gain @ ddq
         except (NumericalError, np.linalg.LinAlgError) as exc:
-            if fast:
-                logs = _row_logs(rows, n, p)
             return _finish(logs, dt, k, p, meta, "diverged", f"diverged at step {k} (t = {t:.6g} s): {exc}")
         j = _bad(tau)
         if j >= 0:
@@ -249,8 +323,6 @@ def run_python(plant, controller, task, load, q0, dq0, state0, dt, n_steps, samp
             j = _bad(x)
             if j >= 0:
                 return _finish(logs, dt, k + 1, p, meta, "diverged", _fail(plant, k + 1, name, j, dt))
-    if fast:
-        logs = _row_logs(rows, n, p)
     return _finish(logs, dt, n_steps + 1, p, meta)
 
 
