@@ -12,15 +12,18 @@ Measures, on one state of the Panda study's task (gains from a nominal model 30 
    object can cost (it must return the same torque and rho_hat', checked);
 4. the naive numpy reference step (independent code: numpy inverse, three-call
    regressor, numpy products), beside it, with the ratio; its torque is checked too;
-5. 10 s of Panda simulation at 1 kHz, RK4 with the controller at every stage, through
-   ``tvic.simulate`` (Python engine);
-6. the same 10 s through a lean RK4 loop (the lean step, references evaluated once per
-   distinct time, state updates in place, no logging): a demonstration of what the Python
-   engine can cost, checked against ``tvic.simulate`` on the first second. Not tvic code.
+5. 10 s of Panda simulation at 1 kHz, RK4 with the controller at every stage and every
+   signal logged at every step, through ``tvic.simulate`` (Python engine), after a short
+   run that compiles the engine's kernels;
+6. the naive reference loop: textbook RK4 with the naive step at every stage, ``pin.aba``
+   for the plant and new numpy arrays everywhere, on a shorter horizon (``--naive-horizon``,
+   extrapolated to 10 s), checked against ``tvic.simulate``'s state at its end. Not tvic
+   code.
 
-Usage: python benchmarks/bench_panda.py [--calls N] [--horizon S]
-Second-last line: the lean step and lean loop; last line: median_us=<N> p99_us=<N>
-sim10s_s=<N> for the library step (MRAC.__call__) and the library simulation.
+Usage: python benchmarks/bench_panda.py [--calls N] [--horizon S] [--naive-horizon S]
+Second-last line: the simulation against the naive loop (ratio_vs_naive); last line:
+median_us=<N> p99_us=<N> sim10s_s=<N> for the library step (MRAC.__call__) and the library
+simulation.
 """
 from __future__ import annotations
 
@@ -98,60 +101,32 @@ class LeanStep:
         return self.tau, self.rho_dot
 
 
-def _lean_helpers():
-    from numba import njit
+def naive_loop(panda, task, nominal, rho0, horizon, Ginv, dt=1e-3):
+    """Textbook RK4 of the closed loop with the naive step at every stage, ``pin.aba`` for
+    the plant and numpy state vectors (new arrays everywhere); returns the final state."""
+    pm, pd = panda._model, panda._model.createData()
+    nom_m = panda._workspace(nominal)[0]
+    nom_d, reg_d = nom_m.createData(), pm.createData()
+    n = panda.n_dof
 
-    def stage_state(q, dq, st, kq, kv, ks, h, qo, vo, so):
-        _nb.stage_state(q, dq, st, h, kq, kv, ks, qo, vo, so)  # tvic's own helper
+    def f(t, x):
+        q, dq, st = x[:n], x[n:2 * n], x[2 * n:]
+        tau, rd, _ = naive_step(pm, reg_d, nom_m, nom_d, q, dq, task.reference(t), st, Ginv,
+                                eig=False)
+        return np.concatenate([dq, pin.aba(pm, pd, q, dq, tau), rd])
 
-    @njit(cache=True)
-    def accumulate(X, k, w):
-        for i in range(X.shape[0]):
-            X[i] += w * k[i]
-
-    return stage_state, accumulate
-
-
-def lean_loop(panda, task, lean, rho0, horizon, dt=1e-3):
-    """RK4 of the closed loop with the lean step (no logging); returns the final state."""
-    stage_state, acc = _lean_helpers()
-    N = round(horizon / dt)
-    rA = task.reference(0.0)
-    q, dq, st = rA.qd.copy(), rA.dqd.copy(), rho0.copy()
-    n, p = q.size, st.size
-    qs, vs, ss = np.empty(n), np.empty(n), np.empty(p)
-    Aq, Av, As = np.empty(n), np.empty(n), np.empty(p)
-    rho = panda.parameters()
-    fd = panda._forward_dynamics
-    h = 0.5 * dt
-    for k in range(N):
-        t = k * dt
-        Aq[:], Av[:], As[:] = q, dq, st
-        tau, rd = lean(q, dq, rA, st)
-        kv = fd(q, dq, tau, rho)
-        acc(Aq, dq, dt / 6), acc(Av, kv, dt / 6), acc(As, rd, dt / 6)
-        rB = task.reference(t + h)  # shared by stages 2 and 3
-        stage_state(q, dq, st, dq, kv, rd, h, qs, vs, ss)
-        kq = vs.copy()
-        tau, rd = lean(qs, vs, rB, ss)
-        kv = fd(qs, vs, tau, rho)
-        acc(Aq, kq, dt / 3), acc(Av, kv, dt / 3), acc(As, rd, dt / 3)
-        stage_state(q, dq, st, kq, kv, rd, h, qs, vs, ss)
-        kq = vs.copy()
-        tau, rd = lean(qs, vs, rB, ss)
-        kv = fd(qs, vs, tau, rho)
-        acc(Aq, kq, dt / 3), acc(Av, kv, dt / 3), acc(As, rd, dt / 3)
-        rA = task.reference(t + dt)  # stage 4, and stage 1 of the next step
-        stage_state(q, dq, st, kq, kv, rd, dt, qs, vs, ss)
-        kq = vs.copy()
-        tau, rd = lean(qs, vs, rA, ss)
-        kv = fd(qs, vs, tau, rho)
-        acc(Aq, kq, dt / 6), acc(Av, kv, dt / 6), acc(As, rd, dt / 6)
-        q, dq, st = Aq.copy(), Av.copy(), As.copy()
-    return q, dq, st
+    r0 = task.reference(0.0)
+    x = np.concatenate([r0.qd, r0.dqd, rho0])
+    for k in range(round(horizon / dt)):
+        k1 = f(k * dt, x)
+        k2 = f((k + 0.5) * dt, x + 0.5 * dt * k1)
+        k3 = f((k + 0.5) * dt, x + 0.5 * dt * k2)
+        k4 = f((k + 1) * dt, x + dt * k3)
+        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x[:n], x[n:2 * n], x[2 * n:]
 
 
-def naive_step(panda_pin, data, Mnom_model, Mnom_data, q, dq, ref, rho_hat, Ginv):
+def naive_step(panda_pin, data, Mnom_model, Mnom_data, q, dq, ref, rho_hat, Ginv, eig=True):
     """Straightforward numpy MRAC step (independent of tvic's code paths)."""
     M = pin.crba(Mnom_model, Mnom_data, q)
     M = np.triu(M) + np.triu(M, 1).T
@@ -169,7 +144,7 @@ def naive_step(panda_pin, data, Mnom_model, Mnom_data, q, dq, ref, rho_hat, Ginv
     KD = ref.K @ M / GAMMA - C
     tau = Y @ rho_hat - KD @ s
     rho_dot = -Ginv @ (Y.T @ s)
-    kd_min = np.linalg.eigvalsh(0.5 * (KD + KD.T))[0]
+    kd_min = np.linalg.eigvalsh(0.5 * (KD + KD.T))[0] if eig else np.nan
     return tau, rho_dot, kd_min
 
 
@@ -177,6 +152,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--calls", type=int, default=20000)
     ap.add_argument("--horizon", type=float, default=10.0)
+    ap.add_argument("--naive-horizon", type=float, default=1.0,
+                    help="horizon of the naive loop [s], extrapolated to 10 s")
     args = ap.parse_args(argv)
 
     panda, nominal, task, ctrl = setup()
@@ -261,29 +238,35 @@ def main(argv=None):
     print(f"naive numpy reference step       median {nmed:7.2f} us   p99 {np99:7.2f} us   "
           f"(library is {nmed / med:.2f}x faster, lean {nmed / lmed:.2f}x)")
 
-    # 5. simulation
+    # 5. simulation (a short run first: numba compiles the engine's kernels once)
     q0, dq0 = task.reference(0.0).qd, task.reference(0.0).dqd
+    run = lambda T: simulate(panda, ctrl, task, horizon=T, dt=1e-3, q0=q0, dq0=dq0, rho0=nominal,
+                             backend="python")
+    run(0.01)
     w0 = time.perf_counter()
-    res = simulate(panda, ctrl, task, horizon=args.horizon, dt=1e-3, q0=q0, dq0=dq0, rho0=nominal,
-                   backend="python")
+    res = run(args.horizon)
     sim = time.perf_counter() - w0
     assert res.ok, res.message
     stages = 4 * round(args.horizon / 1e-3)
-    print(f"tvic.simulate, {args.horizon:g} s at 1 kHz (RK4, controller at every stage): "
-          f"{sim:.2f} s wall, {1e6 * sim / stages:.1f} us per stage")
-    lean_loop(panda, task, lean, nominal, 0.01)  # compile the helpers
-    ql, dql, stl = lean_loop(panda, task, lean, nominal, 1.0)
-    S = simulate(panda, ctrl, task, horizon=1.0, dt=1e-3, q0=q0, dq0=dq0, rho0=nominal,
-                 backend="python").signals
-    np.testing.assert_allclose(ql, S["q"][-1], rtol=0, atol=1e-12)
-    np.testing.assert_allclose(stl, S["rho_hat"][-1], rtol=0, atol=1e-10)
+    print(f"tvic.simulate, {args.horizon:g} s at 1 kHz (RK4, controller at every stage, every "
+          f"signal logged at every step): {sim:.2f} s wall, {1e6 * sim / stages:.1f} us per stage")
+
+    # 6. the naive RK4 loop, on a shorter horizon, checked against tvic.simulate
+    T = min(args.naive_horizon, args.horizon)
     w0 = time.perf_counter()
-    lean_loop(panda, task, lean, nominal, args.horizon)
-    lsim = time.perf_counter() - w0
-    print(f"lean RK4 loop (demonstration), {args.horizon:g} s: {lsim:.2f} s wall, "
-          f"{1e6 * lsim / stages:.1f} us per stage (same trajectory as tvic.simulate, checked)")
+    qn, dqn, stn = naive_loop(panda, task, nominal, nominal, T, ctrl._Ginv)
+    nsim = time.perf_counter() - w0
+    S = res.signals
+    kT = round(T / 1e-3)
+    np.testing.assert_allclose(qn, S["q"][kT], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(stn, S["rho_hat"][kT], rtol=0, atol=1e-8 * (1 + np.abs(stn).max()))
     scale = 10.0 / args.horizon
-    print(f"lean: median_us={lmed:.1f} p99_us={lp99:.1f} sim10s_s={lsim * scale:.2f}")
+    n10 = nsim * 10.0 / T
+    print(f"naive RK4 loop (naive step, pin.aba, numpy), {T:g} s: {nsim:.2f} s wall, "
+          f"{1e6 * nsim / (4 * kT):.1f} us per stage, {n10:.1f} s per 10 s "
+          f"(same state at {T:g} s as tvic.simulate, checked)")
+    print(f"simulation: tvic {sim * scale:.2f} s vs naive {n10:.1f} s per 10 s "
+          f"(ratio_vs_naive={n10 / (sim * scale):.1f})")
     print(f"median_us={med:.1f} p99_us={p99:.1f} sim10s_s={sim * scale:.2f}")
 
 
