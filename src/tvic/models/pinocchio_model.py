@@ -530,10 +530,11 @@ class PinocchioModel(ManipulatorModel):
                                - self._gravity(q, rho))
 
     def _bind(self, rho):
-        """Pinocchio's CRBA, Coriolis, gravity and ABA bound to the model and data at
-        ``rho`` (no parameter lookup per call; each call returns a new array)."""
+        """Pinocchio's CRBA, Coriolis, gravity and ABA bound to the model at ``rho`` and a
+        Data of their own (no parameter lookup per call; each call returns a new array)."""
         rho = np.array(rho, dtype=float)
-        m, d, off = self._workspace(rho)
+        m, _, off = self._workspace(rho)
+        d = m.createData()
         if off is not None or not self._crba_full:
             return super()._bind(rho)
         rho.setflags(write=False)
