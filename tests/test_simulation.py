@@ -5,7 +5,7 @@ import pytest
 from tvic.controllers import MRAC, ImpedanceTask, ModelBased, comparison_controller
 from tvic.errors import NumericalError
 from tvic.models import Planar2R
-from tvic.paper import paper_scenario, paper_stiffness, paper_trajectory
+from tvic.paper import paper_scenario
 from tvic.profiles import Constant
 from tvic.simulation import simulate
 

@@ -6,7 +6,7 @@ import pytest
 from tvic.controllers import MRAC, ImpedanceTask, ModelBased
 from tvic.models import Planar2R
 from tvic.paper import paper_scenario, paper_stiffness
-from tvic.profiles import Constant, Diagonal, Sinusoid
+from tvic.profiles import Constant, Sinusoid
 from tvic.simulation import simulate
 
 PLANT = Planar2R.paper()

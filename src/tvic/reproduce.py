@@ -13,7 +13,7 @@ import numpy as np
 
 from . import metrics as M
 from .controllers import comparison_controller
-from .paper import LOAD_WINDOW, PAPER_RMSE, TRACKING_END, paper_scenario
+from .paper import LOAD_WINDOW, PAPER_RMSE, paper_scenario
 
 VARIANTS = {"as_written": 1.0, "opposite_sign": -1.0}
 GAMMA_SWEEP = (10.0, 20.0, 40.0, 80.0, 160.0, 320.0)  # Gamma = g I

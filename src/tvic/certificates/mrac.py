@@ -35,7 +35,7 @@ import numpy as np
 from .. import _validate as V
 from ..errors import ValidationError
 from ..models.base import ManipulatorModel
-from ._base import ConditionSet, ConditionResult, Row, jsonable, status_from, sym_eig_extremes
+from ._base import ConditionSet, ConditionResult, jsonable, status_from, sym_eig_extremes
 from ._bnb import certified_min
 from ._signals import MatrixSchedule, eval_segment, pieces_of
 

@@ -32,7 +32,7 @@ import numpy as np
 
 from .. import _validate as V
 from ..errors import ValidationError
-from ._base import ConditionSet, ConditionResult, Row, jsonable, status_from, sym_eig_extremes
+from ._base import ConditionSet, ConditionResult, jsonable, status_from, sym_eig_extremes
 from ._bnb import EPS, _initial_grid, certified_min
 from ._signals import MatrixSchedule, pieces_of
 

@@ -29,7 +29,7 @@ import numpy as np
 import typer
 
 from . import app
-from .simulate import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, consoles, load, user_errors
+from .simulate import EXIT_FAILED, EXIT_OK, consoles, load, user_errors
 
 
 def controller_certificates(sc, n_samples: int = 400) -> dict:

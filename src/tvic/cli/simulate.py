@@ -6,7 +6,6 @@ progress bars, metric tables).
 from __future__ import annotations
 
 import contextlib
-import sys
 from pathlib import Path
 from typing import List, Optional
 

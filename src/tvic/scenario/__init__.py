@@ -26,7 +26,7 @@ import json
 import math
 import tomllib
 import typing
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -873,7 +873,7 @@ class _Builder:
     # -- the whole scenario ----------------------------------------------------------
     def build(self, source):
         from ..controllers import ImpedanceTask
-        from ..profiles import Constant, Piecewise
+        from ..profiles import Constant
 
         p = self.p
         info = p["scenario"] or S.ScenarioInfo()

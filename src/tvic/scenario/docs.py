@@ -6,8 +6,6 @@ the file is up to date).
 """
 from __future__ import annotations
 
-import typing
-
 from pydantic import BaseModel
 from pydantic_core import PydanticUndefined
 
