@@ -181,6 +181,7 @@ def _run_mrac(plant, ctrl, task, load, q0, dq0, state0, dt, n_steps, meta, plant
     Aq, Av, As = np.empty(n), np.empty(n), np.empty(p)
     tau_app, rho_err, tmpn, tmpp = np.empty(n), np.empty(p), np.empty(n), np.empty(p)
     rows = np.zeros((n_steps + 1, _row_width(n, p)))
+    K_flat, D_flat = refG.K.reshape(-1), ws.D.reshape(-1)  # views of the buffers logged
     Gamma, gdiag = ctrl.Gamma, ctrl._gdiag
     stage, last, add, sub, lyap = (_nb.rk4_stage, _nb.rk4_last, _nb.add_into, _nb.subtract_into,
                                    _laws.mrac_lyapunov)
@@ -209,11 +210,11 @@ def _run_mrac(plant, ctrl, task, load, q0, dq0, state0, dt, n_steps, meta, plant
                 progress(k, n_steps)
             # stage 1 at t_k = k dt (entered by the previous step's stage 4), logged
             ddq = accel(q, dq, st, refG, teG)
-            kd, D = diagnostics(refG, ws)
+            kd, _ = diagnostics(refG, ws)  # D(t) left in ws.D
             sub(st, pl.rho, rho_err)
             V = lyap(ws.s, pl.mass(q), rho_err, Gamma, gdiag, tmpn, tmpp)
-            np.concatenate((q, dq, refG.qd, refG.dqd, ws.tau, teG, st, ws.s, (V,), refG.K.ravel(),
-                            D.ravel(), (kd,)), out=rows[k])
+            np.concatenate((q, dq, refG.qd, refG.dqd, ws.tau, teG, st, ws.s, (V,), K_flat,
+                            D_flat, (kd,)), out=rows[k])
             if k == n_steps:
                 break
             stage(q, dq, st, dq, ddq, ws.rho_dot, w1, h, True, Aq, Av, As, qs, vs, ss)
