@@ -8,7 +8,7 @@ Measures, on one state of the Panda study's task (gains from a nominal model 30 
 2. where its time goes: the Pinocchio calls, tvic's model methods around them, the law
    kernels, and the rest (the controller's own glue);
 3. a lean step: exactly the same model methods and the same law kernels
-   (:mod:`tvic.controllers._laws`), with buffers allocated once -- what the controller
+   (:mod:`tvic.controllers.laws`), with buffers allocated once -- what the controller
    object can cost (it must return the same torque and rho_hat', checked);
 4. the naive numpy reference step (independent code: numpy inverse, three-call
    regressor, numpy products), beside it, with the ratio; its torque is checked too;
@@ -35,7 +35,7 @@ import numpy as np
 import pinocchio as pin
 
 from tvic import _nb
-from tvic.controllers import MRAC, ImpedanceTask, _laws
+from tvic.controllers import MRAC, ImpedanceTask, laws
 from tvic.models.mismatch import nominal_model
 from tvic.models.robots import load_robot
 from tvic.profiles import Diagonal, Sinusoid
@@ -92,11 +92,11 @@ class LeanStep:
         m, c = self.m, self.c
         Mg = m._mass(q, self.rho_g)
         Cg = m._coriolis(q, dq, self.rho_g)
-        _laws.mrac_reference(c.gamma, c.include_lambda_dot, q, dq, ref.qd, ref.dqd, ref.ddqd,
+        laws.mrac_reference(c.gamma, c.include_lambda_dot, q, dq, ref.qd, ref.dqd, ref.ddqd,
                              Mg, Cg, self.Minv, self.work, self.t1, self.t2, self.e, self.de,
                              self.dqr, self.ddqr, self.s)
         Y = m._regressor(q, dq, self.dqr, self.ddqr)
-        _laws.mrac_output(c.gamma, c.adapt, c.force_compensation, ref.K, Mg, Cg, Y, rho_hat, self.s,
+        laws.mrac_output(c.gamma, c.adapt, c.force_compensation, ref.K, Mg, Cg, Y, rho_hat, self.s,
                           self.te, self.Ginv, c._gdiag, self.KD, self.tp, self.tau, self.rho_dot)
         return self.tau, self.rho_dot
 
@@ -195,15 +195,15 @@ def main(argv=None):
             np.empty(n)]
     Y = m._regressor(q, dq, dq, dq)
     bufs = bufs[:4] + [e.copy(), de.copy()] + bufs[4:]
-    parts["_laws.mrac_reference"] = lambda: _laws.mrac_reference(
+    parts["laws.mrac_reference"] = lambda: laws.mrac_reference(
         GAMMA, True, q, dq, ref.qd, ref.dqd, ref.ddqd, Mg, Cg, *bufs)
     ob = [np.empty((n, n)), np.empty(70), np.empty(n), np.empty(70)]
-    parts["_laws.mrac_output"] = lambda: _laws.mrac_output(
+    parts["laws.mrac_output"] = lambda: laws.mrac_output(
         GAMMA, True, False, ref.K, Mg, Cg, Y, rho_hat, out.s, np.zeros(n), ctrl._Ginv, ctrl._gdiag, *ob)
     KD = ob[0]
     parts["_nb.sym_min_eig (K_D)"] = lambda: _nb.sym_min_eig(KD, np.empty_like(KD))
     D = np.empty((n, n))
-    parts["_laws.theorem2_damping"] = lambda: _laws.theorem2_damping(GAMMA, ref.K, Mg, D)
+    parts["laws.theorem2_damping"] = lambda: laws.theorem2_damping(GAMMA, ref.K, Mg, D)
     parts["joint_names + parameter_names"] = lambda: (m.joint_names, m.parameter_names)
     costs = {}
     for name, f in parts.items():
@@ -212,7 +212,7 @@ def main(argv=None):
     pin_total = (costs["pin.crba (gain model)"] + costs["pin.computeCoriolisMatrix"]
                  + costs["pin.computeJointTorqueRegressor x2"])
     model_total = costs["model._mass"] + costs["model._coriolis"] + costs["model._regressor"]
-    law_total = costs["_laws.mrac_reference"] + costs["_laws.mrac_output"]
+    law_total = costs["laws.mrac_reference"] + costs["laws.mrac_output"]
     print(f"  Pinocchio calls {pin_total:.1f} us; tvic model methods {model_total:.1f} us "
           f"(wrapping {model_total - pin_total:.1f} us); law kernels {law_total:.1f} us; "
           f"rest of MRAC.__call__ {med - model_total - law_total:.1f} us")

@@ -39,6 +39,26 @@ DYNAMICS_SIG = types.void(_v, _v, _v, _m, _m, _v)
 REGRESSOR_SIG = types.void(_v, _v, _v, _v, _m)
 
 
+def compile_model_functions(mass, coriolis, gravity, bias, regressor, data, work):
+    """Compile a model's Python kernels eagerly for its ``data`` and ``work`` record types
+    and return them as a :class:`tvic.models.base.ModelFns` of first-class functions.
+
+    Signatures (``d``, ``w`` the types of ``data`` and ``work``): ``mass(d, w, q, rho, M)``,
+    ``coriolis(d, w, q, dq, rho, C)``, ``gravity(d, w, q, rho, N)``,
+    ``bias(d, w, q, dq, rho, h)``, ``regressor(d, w, q, dq, v, a, Y)``. Compiled with
+    ``cache=True``: a later process loads them from disk.
+    """
+    from .models.base import ModelFns
+
+    td, tw = nb.typeof(data), nb.typeof(work)
+    sigs = (types.void(td, tw, _v, _v, _m), types.void(td, tw, _v, _v, _v, _m),
+            types.void(td, tw, _v, _v, _v), types.void(td, tw, _v, _v, _v, _v),
+            types.void(td, tw, _v, _v, _v, _v, _m))
+    fns = (mass, coriolis, gravity, bias, regressor)
+    return ModelFns(*((nb.njit(sig, cache=True, error_model="numpy", _nrt=False)(f),)
+                      for f, sig in zip(fns, sigs)))
+
+
 def model_kernel(sig):
     """Decorator compiling a model kernel eagerly with an explicit signature, so it can be
     passed to compiled loops as a first-class function (one compiled loop for all models)."""

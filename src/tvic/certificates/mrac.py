@@ -428,13 +428,13 @@ def _check_logged(model, stiffness, gamma, Gamma, rho, along, mass_floor, task):
     if m < 1:
         raise ValidationError("along", "at least one sample", m)
     if isinstance(rho, str):
-        from ..controllers import _laws
+        from ..controllers import laws
 
         rh = V.array("along['rho_hat']", sig.get("rho_hat"), (m, model.n_params))
         M = np.empty((m, n, n)); C = np.empty((m, n, n))
         for k in range(m):
             Mk = np.ascontiguousarray(model._mass(q[k], rh[k]))
-            _laws.shift_to_floor(Mk, mass_floor, np.empty_like(Mk))
+            laws.shift_to_floor(Mk, mass_floor, np.empty_like(Mk))
             M[k] = Mk
             C[k] = model._coriolis(q[k], dq[k], rh[k])
         desc = "the logged estimate rho_hat (with the mass floor)"

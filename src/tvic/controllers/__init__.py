@@ -9,7 +9,7 @@ returns a :class:`ControlOutput` with the torque, the derivative of its internal
 a simulator, never stores state between calls and never returns a non-finite torque (it
 raises :class:`tvic.errors.NumericalError` instead).
 
-The arithmetic of every law lives once, in :mod:`tvic.controllers._laws`; these classes
+The arithmetic of every law lives once, in :mod:`tvic.controllers.laws`; these classes
 evaluate the model (any :class:`~tvic.models.ManipulatorModel`, Pinocchio included) and
 call those kernels. The compiled loop for analytic models calls the same kernels.
 """
@@ -27,7 +27,7 @@ from .. import _validate as V
 from ..errors import NumericalError, ValidationError
 from ..models.base import ManipulatorModel
 from ..profiles import Profile, as_profile
-from . import _laws
+from . import laws
 from .. import _nb
 
 __all__ = ["Reference", "ImpedanceTask", "ControlOutput", "MRAC", "ModelBased",
@@ -243,7 +243,7 @@ class MRAC:
         Mg = np.ascontiguousarray(self.model._mass(q, rho))
         Cg = np.ascontiguousarray(self.model._coriolis(q, dq, rho))
         if self.gain_rho is None:
-            _laws.shift_to_floor(Mg, self.mass_floor, np.empty_like(Mg))
+            laws.shift_to_floor(Mg, self.mass_floor, np.empty_like(Mg))
         return Mg, Cg
 
     def new_workspace(self) -> SimpleNamespace:
@@ -279,12 +279,12 @@ class MRAC:
             Mg = ws.mass(q)
             Cg = ws.coriolis(q, dq)
         ws.Mg = Mg
-        if not _laws.mrac_reference(self.gamma, self.include_lambda_dot, q, dq, ref.qd, ref.dqd,
+        if not laws.mrac_reference(self.gamma, self.include_lambda_dot, q, dq, ref.qd, ref.dqd,
                                     ref.ddqd, Mg, Cg, ws.Minv, ws.work, ws.t1, ws.t2, ws.e, ws.de,
                                     ws.dqr, ws.ddqr, ws.s):
             raise NumericalError("the inertia matrix used in the gains is singular or not finite")
         Y = self.model._regressor(q, dq, ws.dqr, ws.ddqr)
-        if not _laws.mrac_output(self.gamma, self.adapt, self.force_compensation, ref.K, Mg, Cg,
+        if not laws.mrac_output(self.gamma, self.adapt, self.force_compensation, ref.K, Mg, Cg,
                                  Y, rho_hat, ws.s, ws.zero if tau_e is None else tau_e,
                                  self._Ginv, self._gdiag, ws.KD, ws.tp, ws.tau, ws.rho_dot):
             _check_finite("tau_a", ws.tau, self.model.joint_names)
@@ -293,7 +293,7 @@ class MRAC:
     def diagnostics_into(self, ref: Reference, ws):
         """``(lambda_min(sym K_D), D(t))`` of the last :meth:`step_into` (D from (32), left
         in ``ws.D``: the next call overwrites it)."""
-        _laws.theorem2_damping(self.gamma, ref.K, ws.Mg, ws.D)
+        laws.theorem2_damping(self.gamma, ref.K, ws.Mg, ws.D)
         return float(_nb.sym_min_eig(ws.KD, ws.S)), ws.D
 
     def __call__(self, t, q, dq, ref: Reference, state, tau_e=None,
@@ -314,7 +314,7 @@ class MRAC:
     def lyapunov(self, q, dq, ref: Reference, state, M_plant, rho_true, out: ControlOutput) -> float:
         """Theorem 1's V at this instant (needs the plant's M and true rho)."""
         err = np.ascontiguousarray(state - rho_true)
-        return float(_laws.mrac_lyapunov(out.s, np.ascontiguousarray(M_plant), err, self.Gamma,
+        return float(laws.mrac_lyapunov(out.s, np.ascontiguousarray(M_plant), err, self.Gamma,
                                          self._gdiag, np.empty(len(q)), np.empty(len(err))))
 
 
@@ -386,7 +386,7 @@ class ModelBased:
         if self.damping_gamma is not None:
             D = np.empty((len(q), len(q)))
             M = np.ascontiguousarray(self.model._mass(q, self.damping_rho))
-            _laws.theorem2_damping(self.damping_gamma, np.ascontiguousarray(ref.K), M, D)
+            laws.theorem2_damping(self.damping_gamma, np.ascontiguousarray(ref.K), M, D)
             return D
         if ref.D is None:
             raise ValidationError("task.damping", "a damping profile D(t) (or damping_gamma)", None)
@@ -403,7 +403,7 @@ class ModelBased:
         H = Mh if self.H is None else self.H
         D = self._damping(q, ref)
         tau0, A = np.empty(n), np.empty((n, n))
-        _laws.model_based_law(q - ref.qd, dq - ref.dqd, np.ascontiguousarray(ref.dqd),
+        laws.model_based_law(q - ref.qd, dq - ref.dqd, np.ascontiguousarray(ref.dqd),
                               np.ascontiguousarray(ref.ddqd), np.ascontiguousarray(ref.K), D, H,
                               Mh, Ch, Nh, tau0, A)
         return ControlOutput(_check_finite("tau_a", tau0, self.model.joint_names), np.zeros(0),
@@ -412,7 +412,7 @@ class ModelBased:
     def lyapunov(self, q, dq, ref: Reference, state, M_plant, rho_true, out: ControlOutput) -> float:
         """Remark 1's V with this controller's H (``M^(q)`` when H is None) and alpha."""
         H = self.H if self.H is not None else np.ascontiguousarray(self.model._mass(q, self.model_rho))
-        return float(_laws.remark1_lyapunov(self.alpha, q - ref.qd, dq - ref.dqd, H,
+        return float(laws.remark1_lyapunov(self.alpha, q - ref.qd, dq - ref.dqd, H,
                                             np.ascontiguousarray(ref.K), out.D))
 
 

@@ -54,3 +54,34 @@ def dynamics(q, dq, rho, M, C, N):
     mass(q, rho, M)
     coriolis(q, dq, rho, C)
     gravity(q, rho, N)
+
+
+# --- the compiled-model interface (tvic.models.base.ModelFns): (data, work, ...) ----------
+# The 2R has no constant data beyond rho and needs no scratch: both are empty arrays.
+
+def cm_mass(d, w, q, rho, out):
+    mass(q, rho, out)
+
+
+def cm_coriolis(d, w, q, dq, rho, out):
+    coriolis(q, dq, rho, out)
+
+
+def cm_gravity(d, w, q, rho, out):
+    gravity(q, rho, out)
+
+
+def cm_bias(d, w, q, dq, rho, h):
+    """h = C(q, dq) dq + N(q) in closed form."""
+    s2 = np.sin(q[1])
+    hh = rho[2] * s2
+    h[0] = -hh * (2.0 * dq[0] * dq[1] + dq[1] * dq[1])
+    h[1] = hh * dq[0] * dq[0]
+    if rho.shape[0] >= 5:
+        c12 = np.cos(q[0] + q[1])
+        h[0] += rho[3] * np.cos(q[0]) + rho[4] * c12
+        h[1] += rho[4] * c12
+
+
+def cm_regressor(d, w, q, dq, v, a, out):
+    regressor(q, dq, v, a, out)

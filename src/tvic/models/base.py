@@ -35,6 +35,42 @@ class ModelKernels(NamedTuple):
     dynamics: object  #: M, C and N in one call
 
 
+class ModelFns(NamedTuple):
+    """A model's compiled dynamics, each a first-class compiled function in a one-element
+    tuple (numba then types it as a function type, which keeps the disk cache valid; see
+    :func:`tvic._nb.compile_model_functions`). ``data`` is the model's constant record and
+    ``work`` its scratch record (:class:`CompiledModel`); outputs are written in place:
+
+    - ``mass[0](data, work, q, rho, M)``: M(q; rho), shape (n, n) [kg m^2];
+    - ``coriolis[0](data, work, q, dq, rho, C)``: Christoffel-consistent C(q, dq; rho);
+    - ``gravity[0](data, work, q, rho, N)``: N(q; rho), shape (n,) [Nm];
+    - ``bias[0](data, work, q, dq, rho, h)``: h = C(q, dq; rho) dq + N(q; rho) [Nm];
+    - ``regressor[0](data, work, q, dq, w, a, Y)``: Y(q, dq, w, a), shape (n, p), with
+      ``Y rho = M a + C(q, dq) w + N``.
+
+    All arrays float64 and C-contiguous; none of the functions allocates.
+    """
+
+    mass: tuple
+    coriolis: tuple
+    gravity: tuple
+    bias: tuple
+    regressor: tuple
+
+
+class CompiledModel(NamedTuple):
+    """What a model gives the compiled engine (:meth:`ManipulatorModel.compiled`).
+
+    The model/data split of Pinocchio: ``fns`` and ``data`` are constant and shared freely
+    (threads included); ``make_work()`` returns a new scratch record, one per run and
+    thread, that the functions overwrite.
+    """
+
+    fns: ModelFns        #: the compiled functions
+    data: object         #: constant record of the model (a namedtuple of arrays), read only
+    make_work: object    #: ``make_work()`` -> a new scratch record
+
+
 class BoundDynamics(NamedTuple):
     """A model's dynamics at fixed parameters (:meth:`ManipulatorModel._bind`).
 
@@ -80,6 +116,11 @@ class ManipulatorModel(ABC):
     @property
     def kernels(self) -> ModelKernels | None:
         """Compiled kernels, or None when the model only runs in Python."""
+        return None
+
+    def compiled(self) -> CompiledModel | None:
+        """The compiled dynamics (:class:`CompiledModel`) that the compiled engine runs, or
+        None for a model without them. Constant: build it once and cache it."""
         return None
 
     @property

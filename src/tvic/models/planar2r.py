@@ -27,10 +27,26 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import _validate as V
-from .base import ManipulatorModel, ModelKernels
+from .base import CompiledModel, ManipulatorModel, ModelKernels
 
 
 _KERNELS: ModelKernels | None = None
+_COMPILED = None
+
+
+def planar2r_compiled():
+    """The 2R's :class:`~tvic.models.base.CompiledModel` (compiled or loaded on first use);
+    its data and work records are empty arrays."""
+    global _COMPILED
+    if _COMPILED is None:
+        from .._nb import compile_model_functions
+        from . import _planar2r_kernels as k
+
+        empty = np.zeros(0)
+        fns = compile_model_functions(k.cm_mass, k.cm_coriolis, k.cm_gravity, k.cm_bias,
+                                      k.cm_regressor, empty, empty)
+        _COMPILED = CompiledModel(fns, empty, lambda: np.zeros(0))
+    return _COMPILED
 
 
 def planar2r_kernels() -> ModelKernels:
@@ -112,6 +128,9 @@ class Planar2R(ManipulatorModel):
     @property
     def kernels(self) -> ModelKernels:
         return planar2r_kernels()
+
+    def compiled(self) -> CompiledModel:
+        return planar2r_compiled()
 
     def _mass(self, q, rho):
         out = np.empty((2, 2))

@@ -1,7 +1,7 @@
 r"""The compiled closed-loop simulator for models with compiled kernels.
 
 Fixed-step RK4 on the grid ``t_k = k dt``. The state is ``(q, dq, rho_hat)``; the control
-law is one of the kernels of :mod:`tvic.controllers._laws` (the only implementation), the
+law is one of the kernels of :mod:`tvic.controllers.laws` (the only implementation), the
 model functions arrive as first-class compiled functions, so one compiled loop serves every
 analytic model and every controller without a second copy of any law.
 
@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._nb import kernel, njit, solve_into, sym_min_eig
-from ..controllers import _laws
+from ..controllers import laws
 from ..profiles import compiled_signal_eval
 
 _sig = compiled_signal_eval()
@@ -56,20 +56,20 @@ def _control(kind, ci, cf, Ginv, Hin, rho_g, rho_m, fns, q, dq, rho_hat, qd, dqd
     if kind == KIND_MRAC:
         if ci[I_GAIN_EST]:
             dyn(q, dq, rho_hat, Mg, Cg, Ng)
-            _laws.shift_to_floor(Mg, cf[F_FLOOR], Md)
+            laws.shift_to_floor(Mg, cf[F_FLOOR], Md)
         else:
             dyn(q, dq, rho_g, Mg, Cg, Ng)
-        if not _laws.mrac_reference(cf[F_GAMMA], ci[I_LAMBDA_DOT] != 0, q, dq, qd, dqd, ddqd,
+        if not laws.mrac_reference(cf[F_GAMMA], ci[I_LAMBDA_DOT] != 0, q, dq, qd, dqd, ddqd,
                                     Mg, Cg, Minv, work, t1, t2, e, de, dqr, ddqr, s):
             return SINGULAR_GAIN, np.nan
         reg(q, dq, dqr, ddqr, Y)
-        _laws.mrac_output(cf[F_GAMMA], ci[I_ADAPT] != 0, ci[I_FORCE_COMP] != 0, K, Mg,
+        laws.mrac_output(cf[F_GAMMA], ci[I_ADAPT] != 0, ci[I_FORCE_COMP] != 0, K, Mg,
                           Cg, Y, rho_hat, s, tau_e, Ginv, ci[I_GDIAG] != 0, KD, tp, tau, rho_dot)
         for i in range(n):
             for j in range(n):
                 A[i, j] = 0.0
         if diag:
-            _laws.theorem2_damping(cf[F_GAMMA], K, Mg, Dout)
+            laws.theorem2_damping(cf[F_GAMMA], K, Mg, Dout)
             return OK, sym_min_eig(KD, Md)
         return OK, np.nan
     # model-based law (4)
@@ -79,15 +79,15 @@ def _control(kind, ci, cf, Ginv, Hin, rho_g, rho_m, fns, q, dq, rho_hat, qd, dqd
     dyn(q, dq, rho_m, Mg, Cg, Ng)
     if ci[I_D_THM2]:
         mass(q, rho_g, Md)
-        _laws.theorem2_damping(cf[F_DGAMMA], K, Md, Dout)
+        laws.theorem2_damping(cf[F_DGAMMA], K, Md, Dout)
     else:
         for i in range(n):
             for j in range(n):
                 Dout[i, j] = Dprof[i, j]
     if ci[I_H_MODEL]:
-        _laws.model_based_law(e, de, dqd, ddqd, K, Dout, Mg, Mg, Cg, Ng, tau, A)
+        laws.model_based_law(e, de, dqd, ddqd, K, Dout, Mg, Mg, Cg, Ng, tau, A)
     else:
-        _laws.model_based_law(e, de, dqd, ddqd, K, Dout, Hin, Mg, Cg, Ng, tau, A)
+        laws.model_based_law(e, de, dqd, ddqd, K, Dout, Hin, Mg, Cg, Ng, tau, A)
     for i in range(n):
         s[i] = np.nan
     return OK, np.nan
@@ -150,12 +150,12 @@ def _log(k, kind, ci, cf, fns, rho_p, rho_m, Gamma, Hin, q, dq, rho, qd, dqd, ta
     if kind == KIND_MRAC:
         for i in range(p):
             rho_err[i] = rho[i] - rho_p[i]
-        L_V[k] = _laws.mrac_lyapunov(s, Mlog, rho_err, Gamma, ci[I_GDIAG] != 0, tmpn, tmpp)
+        L_V[k] = laws.mrac_lyapunov(s, Mlog, rho_err, Gamma, ci[I_GDIAG] != 0, tmpn, tmpp)
     elif ci[I_H_MODEL]:
         mass(q, rho_m, Mlog)
-        L_V[k] = _laws.remark1_lyapunov(cf[F_ALPHA], e, de, Mlog, K, Dout)
+        L_V[k] = laws.remark1_lyapunov(cf[F_ALPHA], e, de, Mlog, K, Dout)
     else:
-        L_V[k] = _laws.remark1_lyapunov(cf[F_ALPHA], e, de, Hin, K, Dout)
+        L_V[k] = laws.remark1_lyapunov(cf[F_ALPHA], e, de, Hin, K, Dout)
 
 
 @njit

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import _nb
-from ..controllers import _laws
+from ..controllers import laws
 from ..errors import NumericalError
 from . import _compiled as C
 from .result import SimulationResult
@@ -184,7 +184,7 @@ def _run_mrac(plant, ctrl, task, load, q0, dq0, state0, dt, n_steps, meta, plant
     K_flat, D_flat = refG.K.reshape(-1), ws.D.reshape(-1)  # views of the buffers logged
     Gamma, gdiag = ctrl.Gamma, ctrl._gdiag
     stage, last, add, sub, lyap = (_nb.rk4_stage, _nb.rk4_last, _nb.add_into, _nb.subtract_into,
-                                   _laws.mrac_lyapunov)
+                                   laws.mrac_lyapunov)
     h, w1, w2 = 0.5 * dt, dt / 6.0, dt / 3.0
 
     def accel(qx, vx, sx, ref, te):

@@ -1,5 +1,10 @@
 r"""The control laws, written once as compiled kernels on plain arrays.
 
+This module is tvic's documented internal interface to the laws: the controllers' compiled
+steps, the certificates, the diagnostics and the pre-run checks all call these functions
+(equations (27) and (32) exist only here, as :func:`theorem2_kd` and
+:func:`theorem2_damping`).
+
 These kernels are the only implementation of each law. The compiled simulation loop
 (analytic models) calls them directly; the Python controller objects
 (:mod:`tvic.controllers`) call the same kernels with matrices from any model (Pinocchio
@@ -79,6 +84,19 @@ def mrac_reference(gamma, include_lambda_dot, q, dq, qd, dqd, ddqd, Mg, Cg,
 
 
 @kernel
+def theorem2_kd(gamma, K, Mg, Cg, KD):
+    """``K_D = K(t) M_g / gamma - C_g`` (paper (27)), written into ``KD`` (n, n).
+
+    Theorem 1 needs its symmetric part positive definite; the gains do not guarantee it
+    (``tvic._nb.sym_min_eig(KD)`` measures it)."""
+    matmul_into(K, Mg, KD)
+    n = K.shape[0]
+    for i in range(n):
+        for j in range(n):
+            KD[i, j] = KD[i, j] / gamma - Cg[i, j]
+
+
+@kernel
 def mrac_output(gamma, adapt, force_comp, K, Mg, Cg, Y, rho_hat, s, tau_e, Ginv, gdiag,
                 KD, tmp_p, tau, rho_dot):
     """Second half of the MRAC law: ``K_D``, torque (10) or (36) and adaptation (11).
@@ -109,10 +127,7 @@ def mrac_output(gamma, adapt, force_comp, K, Mg, Cg, Y, rho_hat, s, tau_e, Ginv,
     """
     n = s.shape[0]
     p = rho_hat.shape[0]
-    matmul_into(K, Mg, KD)
-    for i in range(n):
-        for j in range(n):
-            KD[i, j] = KD[i, j] / gamma - Cg[i, j]
+    theorem2_kd(gamma, K, Mg, Cg, KD)
     matvec_into(Y, rho_hat, tau)
     for i in range(n):
         acc = 0.0
