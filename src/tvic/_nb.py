@@ -22,6 +22,10 @@ njit = nb.njit(cache=True, error_model="numpy")
 #: every call costs two atomic operations; measured here, that made a 2-DOF control step
 #: four times slower. They write into caller-owned buffers and are callable from Python too.
 kernel = nb.njit(cache=True, error_model="numpy", _nrt=False)
+#: The same, inlined into the compiled callers at numba's IR level (small helpers of the
+#: hot loop): records and arrays are then not passed by value across a call, which on a
+#: 2-DOF step costs more than the arithmetic.
+inline_kernel = nb.njit(cache=True, error_model="numpy", _nrt=False, inline="always")
 
 _v = types.float64[::1]
 _m = types.float64[:, ::1]
@@ -46,10 +50,14 @@ def compile_model_functions(mass, coriolis, gravity, bias, regressor, data, work
     Signatures (``d``, ``w`` the types of ``data`` and ``work``): ``mass(d, w, q, rho, M)``,
     ``coriolis(d, w, q, dq, rho, C)``, ``gravity(d, w, q, rho, N)``,
     ``bias(d, w, q, dq, rho, h)``, ``regressor(d, w, q, dq, v, a, Y)``. Compiled with
-    ``cache=True``: a later process loads them from disk.
+    ``cache=True``: a later process loads them from disk. They are also registered for the
+    engine's static dispatch (:mod:`tvic._dispatch`) under ``type(data)``, which must be a
+    named-tuple class of the model family's own.
     """
+    from ._dispatch import register_model
     from .models.base import ModelFns
 
+    register_model(type(data), mass, coriolis, gravity, bias, regressor)
     td, tw = nb.typeof(data), nb.typeof(work)
     sigs = (types.void(td, tw, _v, _v, _m), types.void(td, tw, _v, _v, _v, _m),
             types.void(td, tw, _v, _v, _v), types.void(td, tw, _v, _v, _v, _v),
@@ -65,7 +73,7 @@ def model_kernel(sig):
     return nb.njit(sig, cache=True, error_model="numpy", _nrt=False)
 
 
-@kernel
+@inline_kernel
 def _pivot(work, c):
     """Partial pivoting on column ``c`` of the augmented matrix ``work`` (row swap in place).
     False when the column is numerically zero or not finite."""
@@ -86,7 +94,7 @@ def _pivot(work, c):
     return True
 
 
-@kernel
+@inline_kernel
 def solve_into(A, b, x, work):
     """Solve ``A x = b`` by Gaussian elimination with partial pivoting, no allocation.
 
@@ -114,13 +122,25 @@ def solve_into(A, b, x, work):
     return True
 
 
-@kernel
+@inline_kernel
 def inv_into(A, out, work):
     """Inverse of a small square matrix by Gauss-Jordan with partial pivoting.
 
     ``work`` has shape (n, 2 n). Returns False when ``A`` is numerically singular.
     """
     n = A.shape[0]
+    if n == 2:  # closed form (the paper's arm); singular or non-finite as below
+        det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+        scale = max(abs(A[0, 0]), abs(A[0, 1]), abs(A[1, 0]), abs(A[1, 1]))
+        if not (np.isfinite(det) and abs(det) > 1e-300 and abs(det) > 1e-15 * scale * scale):
+            return False
+        r = 1.0 / det
+        a00 = A[0, 0]
+        out[0, 0] = A[1, 1] * r
+        out[0, 1] = -A[0, 1] * r
+        out[1, 0] = -A[1, 0] * r
+        out[1, 1] = a00 * r
+        return True
     for i in range(n):
         for j in range(n):
             work[i, j] = A[i, j]
@@ -143,7 +163,7 @@ def inv_into(A, out, work):
     return True
 
 
-@kernel
+@inline_kernel
 def matvec_into(A, x, out):
     """``out = A @ x`` for C-contiguous ``A`` (m, n)."""
     m, n = A.shape
@@ -154,7 +174,7 @@ def matvec_into(A, x, out):
         out[i] = acc
 
 
-@kernel
+@inline_kernel
 def matTvec_into(A, x, out):
     """``out = A.T @ x`` for C-contiguous ``A`` (m, n)."""
     m, n = A.shape
@@ -166,7 +186,7 @@ def matTvec_into(A, x, out):
             out[j] += A[i, j] * xi
 
 
-@kernel
+@inline_kernel
 def matmul_into(A, B, out):
     """``out = A @ B`` for small C-contiguous matrices."""
     m, k = A.shape
@@ -179,7 +199,7 @@ def matmul_into(A, B, out):
             out[i, j] = acc
 
 
-@kernel
+@inline_kernel
 def sym_min_eig(A, S):
     """Smallest eigenvalue of the symmetric part of a square matrix.
 

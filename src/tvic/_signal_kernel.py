@@ -14,6 +14,9 @@ def signal_eval(t, breaks, origins, poly, sins, val, d1, d2):
     nch = poly.shape[1]
     deg = poly.shape[2]
     nsin = sins.shape[2]
+    last = np.nan  # channels often share a sinusoid's argument: one sin/cos for all
+    sl = 0.0
+    cl = 0.0
     for c in range(nch):
         p = 0.0
         dp = 0.0
@@ -28,9 +31,13 @@ def signal_eval(t, breaks, origins, poly, sins, val, d1, d2):
             if amp != 0.0:
                 w = sins[seg, c, j, 1]
                 arg = w * t + sins[seg, c, j, 2]
-                sn = np.sin(arg)
+                if arg != last:
+                    last = arg
+                    sl = np.sin(arg)
+                    cl = np.cos(arg)
+                sn = sl
                 p += amp * sn
-                dp += amp * w * np.cos(arg)
+                dp += amp * w * cl
                 dd -= amp * w * w * sn
         val[c] = p
         d1[c] = dp

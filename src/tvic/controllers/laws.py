@@ -30,10 +30,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._nb import inv_into, matmul_into, matTvec_into, matvec_into, kernel, sym_min_eig
+from .._nb import inline_kernel, inv_into, matmul_into, matTvec_into, matvec_into, sym_min_eig
 
 
-@kernel
+@inline_kernel
 def mrac_reference(gamma, include_lambda_dot, q, dq, qd, dqd, ddqd, Mg, Cg,
                    Minv, work, tmp1, tmp2, e, de, dqr, ddqr, s):
     """First half of the MRAC law: reference velocity and acceleration, and ``s``.
@@ -83,7 +83,7 @@ def mrac_reference(gamma, include_lambda_dot, q, dq, qd, dqd, ddqd, Mg, Cg,
     return True
 
 
-@kernel
+@inline_kernel
 def theorem2_kd(gamma, K, Mg, Cg, KD):
     """``K_D = K(t) M_g / gamma - C_g`` (paper (27)), written into ``KD`` (n, n).
 
@@ -96,7 +96,7 @@ def theorem2_kd(gamma, K, Mg, Cg, KD):
             KD[i, j] = KD[i, j] / gamma - Cg[i, j]
 
 
-@kernel
+@inline_kernel
 def mrac_output(gamma, adapt, force_comp, K, Mg, Cg, Y, rho_hat, s, tau_e, Ginv, gdiag,
                 KD, tmp_p, tau, rho_dot):
     """Second half of the MRAC law: ``K_D``, torque (10) or (36) and adaptation (11).
@@ -157,7 +157,7 @@ def mrac_output(gamma, adapt, force_comp, K, Mg, Cg, Y, rho_hat, s, tau_e, Ginv,
     return True
 
 
-@kernel
+@inline_kernel
 def theorem2_damping(gamma, K, M, D):
     """``D = gamma I + K M / gamma`` (paper (32)), written into ``D``."""
     matmul_into(K, M, D)
@@ -168,7 +168,7 @@ def theorem2_damping(gamma, K, M, D):
         D[i, i] += gamma
 
 
-@kernel
+@inline_kernel
 def model_based_law(e, de, dqd, ddqd, K, D, H, Mh, Ch, Nh, tau0, A):
     r"""Model-based time-varying impedance law (4), acceleration term kept symbolic.
 
@@ -191,7 +191,19 @@ def model_based_law(e, de, dqd, ddqd, K, D, H, Mh, Ch, Nh, tau0, A):
         tau0[i] = acc
 
 
-@kernel
+@inline_kernel
+def impedance_pd(e, de, K, D, tau):
+    """``tau = -D e' - K e``: law (4) with a zero model and ``H = M^`` (the comparison
+    controller of SPEC section 4)."""
+    n = e.shape[0]
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc -= D[i, j] * de[j] + K[i, j] * e[j]
+        tau[i] = acc
+
+
+@inline_kernel
 def mrac_lyapunov(s, M, rho_err, Gamma, gdiag, tmp_n, tmp_p):
     """Theorem 1's ``V = 1/2 (s^T M s + rho~^T Gamma rho~)`` with ``M`` the plant's;
     ``gdiag``: ``Gamma`` is diagonal (only its diagonal is read, O(p) instead of O(p^2))."""
@@ -209,7 +221,7 @@ def mrac_lyapunov(s, M, rho_err, Gamma, gdiag, tmp_n, tmp_p):
     return 0.5 * v
 
 
-@kernel
+@inline_kernel
 def remark1_lyapunov(alpha, e, de, H, K, D):
     """Remark 1's ``V = 1/2 z^T H z + 1/2 e^T (K + alpha D - alpha^2 H) e``, ``z = de + alpha e``."""
     n = e.shape[0]
@@ -222,7 +234,7 @@ def remark1_lyapunov(alpha, e, de, H, K, D):
     return 0.5 * v
 
 
-@kernel
+@inline_kernel
 def shift_to_floor(M, floor, work):
     """Guard for the estimate-based gains: if ``lambda_min(M) < floor``, add
     ``(floor - lambda_min) I`` so that ``M`` is positive definite. Returns the shift.

@@ -23,6 +23,7 @@ The Slotine-Li regressor is the paper's eq. (38) (plus the gravity columns).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -34,18 +35,29 @@ _KERNELS: ModelKernels | None = None
 _COMPILED = None
 
 
+class Planar2RData(NamedTuple):
+    """The 2R family's constant record (its dynamics are all in rho)."""
+
+    n_dof: int
+
+
+def _trig_cache() -> np.ndarray:
+    """The 2R's work record: the cached trigonometry of the last q (NaN: none yet)."""
+    return np.full(6, np.nan)
+
+
 def planar2r_compiled():
-    """The 2R's :class:`~tvic.models.base.CompiledModel` (compiled or loaded on first use);
-    its data and work records are empty arrays."""
+    """The 2R's :class:`~tvic.models.base.CompiledModel` (compiled or loaded on first use):
+    no constant data, and a work record that caches the trigonometry of the last q."""
     global _COMPILED
     if _COMPILED is None:
         from .._nb import compile_model_functions
         from . import _planar2r_kernels as k
 
-        empty = np.zeros(0)
+        data = Planar2RData(2)
         fns = compile_model_functions(k.cm_mass, k.cm_coriolis, k.cm_gravity, k.cm_bias,
-                                      k.cm_regressor, empty, empty)
-        _COMPILED = CompiledModel(fns, empty, lambda: np.zeros(0))
+                                      k.cm_regressor, data, _trig_cache())
+        _COMPILED = CompiledModel(fns, data, _trig_cache)
     return _COMPILED
 
 

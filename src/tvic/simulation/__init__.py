@@ -1,41 +1,247 @@
-r"""Closed-loop simulation: plant (1) + controller + task + external load.
+r"""Closed-loop simulation: plant (1), sensing chain, controller, actuation chain.
 
 .. math::
 
     M(q)\ddot q + C(q, \dot q)\dot q + N(q) - \tau_e(t) = \tau_a ,
 
-integrated with fixed-step RK4 on the exact grid ``t_k = k dt`` (default 1 ms), the
-controller state (rho_hat) integrated with the plant. Three engines, one set of control
-laws:
+integrated on the exact grid ``t_k = k dt`` by one engine (:mod:`tvic.simulation.engine`):
 
-- ``backend="compiled"``: the numba loop (:mod:`tvic.simulation._compiled`) for models
-  with compiled kernels (the analytic 2R); hundreds of thousands of steps per second.
-- ``backend="python"``: the same RK4 in Python calling the controller objects; works
-  with any model (Pinocchio URDF robots).
-- ``method="scipy"``: an adaptive scipy solver at tight tolerance (continuous control
-  only), split at every declared breakpoint, as a cross-check of the fixed-step runs.
+- ``method="rk4"`` (default): fixed-step RK4. ``control="continuous"`` evaluates the
+  controller at every RK4 stage with the true state (the paper's setting; its state,
+  rho_hat, is integrated with the plant); ``control="sampled"`` runs it once per control
+  period ``T`` (a whole multiple of dt) through the sensing and actuation chain
+  (:mod:`tvic.simulation.chain`), holds the torque (zero-order hold) and advances its state
+  by forward Euler over ``T``.
+- ``method="scipy"``: DOP853 at tight tolerance on the same compiled closed-loop right-hand
+  side (continuous control), split at every declared breakpoint, as a cross-check; with a
+  budget of right-hand-side evaluations and of wall-clock time.
 
-Every run logs, at every ``t_k``: t, q, dq, q_d, dq_d, e, de, tau_a, tau_e, rho_hat, s, V
-(Theorem 1 for MRAC, Remark 1 for the model-based law), K(t), D(t) and the smallest
-eigenvalue of sym(K_D). A run whose state turns non-finite stops there with
-``status = "diverged"`` and a message naming the step, the joint and the quantity.
+Every run logs the signals of :mod:`tvic.simulation.layout` at every ``log_every``-th step.
+A run stops early with ``status = "diverged"`` at the first non-finite value or the first
+value beyond its physical bound (:class:`Bounds`), naming the step, the time, the joint and
+the quantity; with ``"failed"`` when a chain element stops it (too many dropped packets);
+with ``"interrupted"`` when a KeyboardInterrupt arrives (the engine runs in chunks, so
+Python's signal handlers run between them). Whatever was computed is kept.
 """
 from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from .. import _validate as V
-from ..controllers import MRAC, ImpedanceTask, ModelBased
-from ..errors import NumericalError, ValidationError
+from ..controllers import Controller, ImpedanceTask, ReferenceRecord, check_spd_profile
+from ..controllers.base import STATUS_MESSAGES
+from ..errors import ValidationError
 from ..models.base import ManipulatorModel
 from ..profiles import Constant, Profile, as_profile
+from . import engine as E
+from .chain import Chain, counters_dict
+from .layout import FIELDS, LogLayout
 from .result import SimulationResult
 
-__all__ = ["simulate", "SimulationResult", "CONTROL_MODES", "BACKENDS"]
+__all__ = ["simulate", "SimulationResult", "Bounds", "Chain", "ControlStepper", "CONTROL_MODES",
+           "METHODS", "MAX_LOG_BYTES"]
 
 CONTROL_MODES = ("continuous", "sampled")
-BACKENDS = ("auto", "compiled", "python")
 METHODS = ("rk4", "scipy")
+#: Largest log a run may allocate [bytes] (``log_every`` thins it).
+MAX_LOG_BYTES = 4 * 2**30
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """Physical bounds beyond which a run counts as diverged (and stops at once).
+
+    Each field is a number, one number per joint (per state entry for ``rho_hat``), or
+    None for the default derived from the robot: ``tau``, 10 x the robot's effort limits
+    where it has them, else 1e6 Nm; ``dq``, 10 x its velocity limits, else 1e3 rad/s;
+    ``q``, 1e3 rad (m for prismatic joints); ``rho_hat``, 1e6 x (1 + max |rho_true|).
+    """
+
+    q: object = None
+    dq: object = None
+    tau: object = None
+    rho_hat: object = None
+
+    def resolve(self, plant: ManipulatorModel, n_state: int) -> dict:
+        n = plant.n_dof
+
+        def limits(attr):
+            f = getattr(plant, attr, None)
+            try:
+                lim = np.asarray(f() if callable(f) else f, dtype=float) if f is not None else None
+            except Exception:  # noqa: BLE001 - a model without the limits
+                lim = None
+            if lim is None or lim.shape != (n,) or not np.all(np.isfinite(lim) & (lim > 0)):
+                return None
+            return lim
+
+        def one(name, value, default, size):
+            if value is None:
+                return np.ascontiguousarray(np.broadcast_to(default, (size,)), dtype=float)
+            a = np.atleast_1d(V.array(f"bounds.{name}", value))
+            if a.size not in (1, size) or np.any(~(a > 0)):
+                raise ValidationError(f"bounds.{name}", f"a number > 0 or {size} numbers > 0", value)
+            return np.ascontiguousarray(np.broadcast_to(a, (size,)), dtype=float)
+
+        eff, vel = limits("effort_limits"), limits("velocity_limits")
+        rmax = float(np.max(np.abs(plant.parameters()), initial=0.0))
+        return {
+            "q": one("q", self.q, 1e3, n),
+            "dq": one("dq", self.dq, 10 * vel if vel is not None else 1e3, n),
+            "tau": one("tau", self.tau, 10 * eff if eff is not None else 1e6, n),
+            "rho_hat": one("rho_hat", self.rho_hat, 1e6 * (1.0 + rmax), n_state),
+        }
+
+
+# --- records --------------------------------------------------------------------------
+class PlantRec(NamedTuple):
+    data: object
+    work: object
+    rho: np.ndarray
+
+
+class ModelRec(NamedTuple):
+    data: object
+    work: object
+
+
+class CtlRec(NamedTuple):
+    consts: object
+    work: object
+    acc: bool
+
+
+class TaskRec(NamedTuple):
+    traj: tuple
+    K: tuple
+    D: tuple
+    has_D: bool
+    load: tuple
+    sched: tuple
+    has_sched: bool
+
+
+class Slot(NamedTuple):
+    ref: ReferenceRecord
+    Kf: np.ndarray
+    dKf: np.ndarray
+    Df: np.ndarray
+    te: np.ndarray
+    rho: np.ndarray
+    snn: np.ndarray
+    sn: np.ndarray
+    sp: np.ndarray
+    t: np.ndarray
+
+
+class State(NamedTuple):
+    q: np.ndarray
+    dq: np.ndarray
+    x: np.ndarray
+    kq: np.ndarray
+    kv: np.ndarray
+    kx: np.ndarray
+    qs: np.ndarray
+    dqs: np.ndarray
+    xs: np.ndarray
+    tau: np.ndarray
+    A: np.ndarray
+    A0: np.ndarray
+    dx: np.ndarray
+    dx2: np.ndarray
+    tau_cmd: np.ndarray
+    tau_app: np.ndarray
+    tau_hold: np.ndarray
+    ddq_meas: np.ndarray
+    x_log: np.ndarray
+    yq: np.ndarray
+    ydq: np.ndarray
+    Mp: np.ndarray
+    h: np.ndarray
+    rhs: np.ndarray
+    Ma: np.ndarray
+    sw: np.ndarray
+    diag: np.ndarray
+    info: np.ndarray
+    val: np.ndarray
+    n_rows: np.ndarray
+
+
+class LogRec(NamedTuple):
+    rows: np.ndarray
+    off: np.ndarray
+    every: int
+    sched: bool
+
+
+class Opts(NamedTuple):
+    dt: float
+    n_steps: int
+    sampled: bool
+    hold: int
+    diag_step: bool
+    bq: np.ndarray
+    bdq: np.ndarray
+    bx: np.ndarray
+    btau: np.ndarray
+
+
+def _slot(task_n: int, p_plant: int, rho: np.ndarray) -> Slot:
+    ref = ReferenceRecord.empty(task_n)
+    n = task_n
+    return Slot(ref, ref.K.reshape(-1), ref.dK.reshape(-1), ref.D.reshape(-1), np.zeros(n),
+                rho.copy(), np.zeros(n * n), np.zeros(n), np.zeros(p_plant), np.array([np.nan]))
+
+
+def _state(n: int, p: int, q0, dq0, x0) -> State:
+    z = np.zeros
+    return State(q0.copy(), dq0.copy(), x0.copy(), z((4, n)), z((4, n)), z((4, p)), z(n), z(n),
+                 z(p), z(n), z((n, n)), z((n, n)), z(p), z(p), z(n), z(n), z(n), z(n), x0.copy(),
+                 z(n), z(n), z((n, n)), z(n), z(n), z((n, n)), z((n, n + 1)), z(n + 2 + n * n),
+                 z(4, dtype=np.int64), z(2), z(1, dtype=np.int64))
+
+
+class ClosedLoop:
+    """The constant parts of one closed loop (plant, controller, task, load, chain), built
+    once; :meth:`workspace` makes the mutable records of one run (one per thread)."""
+
+    def __init__(self, plant, controller, task, load, chain, plant_params, period):
+        n, p_plant = plant.n_dof, plant.n_params
+        self.plant, self.controller, self.task, self.load, self.chain = (plant, controller, task,
+                                                                          load, chain)
+        self.n, self.p_plant, self.p = n, p_plant, controller.n_state
+        pc = plant.compiled()
+        if pc is None:
+            raise ValidationError("plant", "a model with compiled dynamics "
+                                  "(ManipulatorModel.compiled())", plant)
+        self._pc = pc
+        self._cc = controller.compiled()
+        self._cm = controller.model.compiled()
+        D = task.damping.signal if task.damping is not None else Constant(np.zeros((n, n))).signal
+        sched = plant_params.signal if plant_params is not None else \
+            Constant(plant.parameters()).signal
+        self.T = TaskRec(task.trajectory.signal.arrays(), task.stiffness.signal.arrays(),
+                         D.arrays(), task.damping is not None, load.signal.arrays(),
+                         sched.arrays(), plant_params is not None)
+        self.rho_p = np.ascontiguousarray(plant.parameters(), dtype=float)
+        self.period = period
+        self.chain_consts = chain.consts(n, period)
+
+    def workspace(self, q0, dq0, x0):
+        """``(P, Cm, ctl, ga, gb, S, cs)``: the mutable records of a run."""
+        pc, cm, cc = self._pc, self._cm, self._cc
+        P = PlantRec(pc.data, pc.make_work(), self.rho_p)
+        # one model scratch when plant and controller share the compiled model (its caches,
+        # such as the 2R's trigonometry at the current q, then serve both)
+        Cm = ModelRec(cm.data, P.work if cm is pc else cm.make_work())
+        ctl = CtlRec(cc.consts, cc.make_work(), bool(cc.acc_feedback))
+        ga, gb = _slot(self.n, self.p_plant, self.rho_p), _slot(self.n, self.p_plant, self.rho_p)
+        S = _state(self.n, self.p, q0, dq0, x0)
+        return P, Cm, ctl, ga, gb, S, self.chain.new_state(self.n)
 
 
 def _choice(name, value, allowed):
@@ -44,60 +250,74 @@ def _choice(name, value, allowed):
     return value
 
 
-def simulate(plant: ManipulatorModel, controller, task: ImpedanceTask, load: Profile | None = None,
-             *, horizon: float, dt: float = 1e-3, q0=None, dq0=None, rho0=None,
-             control: str = "continuous", control_period: float | None = None,
-             method: str = "rk4", backend: str = "auto", rtol: float = 1e-10,
-             atol: float = 1e-12, plant_params: Profile | None = None,
-             progress=None) -> SimulationResult:
+def simulate(plant: ManipulatorModel, controller: Controller, task: ImpedanceTask,
+             load: Profile | None = None, *, horizon: float, dt: float = 1e-3, q0=None, dq0=None,
+             rho0=None, control: str = "continuous", control_period: float | None = None,
+             chain: Chain | None = None, method: str = "rk4", rtol: float = 1e-10,
+             atol: float = 1e-12, plant_params: Profile | None = None, log_every: int = 1,
+             bounds: Bounds | None = None, max_evaluations: int = 20_000_000,
+             max_seconds: float | None = None, progress=None,
+             backend: str | None = None) -> SimulationResult:
     """Simulate the closed loop.
 
     Parameters
     ----------
     plant : ManipulatorModel
-        The true plant; its own ``parameters()`` are the true rho.
-    controller : MRAC or ModelBased
-        The control law (pure function; see :mod:`tvic.controllers`).
+        The true plant (compiled dynamics); its own ``parameters()`` are the true rho.
+    controller : Controller
+        The control law (:class:`~tvic.controllers.MRAC`, :class:`~tvic.controllers.ModelBased`,
+        :class:`~tvic.controllers.Comparison` or any registered type).
     task : ImpedanceTask
         Desired trajectory q_d(t), stiffness K(t) and optional damping D(t).
     load : Profile, shape (n,), optional
         External torque tau_e(t) [Nm]; zero if omitted.
     horizon : float
-        Final time [s], a whole number of steps.
+        Final time [s], a whole number of steps, >= dt.
     dt : float
-        Integration step [s] (> 0).
+        Integration step [s], > 0.
     q0, dq0 : array, shape (n,), optional
         Initial state; default ``q0 = q_d(0)``, ``dq0 = 0`` (SPEC section 4).
-    rho0 : array, shape (p,), optional
-        Initial estimate (MRAC); default zeros.
+    rho0 : array, shape (n_state,), optional
+        Initial controller state (MRAC: rho_hat(0)); default zeros.
     control : {"continuous", "sampled"}
-        Controller at every RK4 stage, or held for ``control_period`` (zero-order hold).
+        Controller at every RK4 stage, or once per ``control_period`` through the chain.
     control_period : float, optional
-        Sampling period [s], a whole multiple of ``dt``; default ``dt``.
+        Sampling period [s], a whole multiple of ``dt`` and no longer than the horizon;
+        default ``dt``.
+    chain : Chain, optional
+        Sensing and actuation elements (:mod:`tvic.simulation.chain`); all but saturation
+        need sampled control.
     method : {"rk4", "scipy"}
-        Fixed-step RK4 or an adaptive scipy solver (DOP853, ``rtol``/``atol``).
-    backend : {"auto", "compiled", "python"}
-        Engine for RK4; "auto" takes the compiled loop when plant and controller have
-        compiled kernels.
-    plant_params : Profile, shape (p,), optional
-        The plant's true parameters as a function of time (e.g. a payload picked up at
-        ``t1``: a :func:`~tvic.profiles.Step`-like piecewise constant profile); default the
-        plant's own constant ``parameters()``. Runs in the Python engine; the logged
-        ``V`` uses the current true parameters.
+        Fixed-step RK4, or DOP853 at ``rtol``/``atol`` (> 0) on the same right-hand side.
+    plant_params : Profile, shape (n_params,), optional
+        The plant's true parameters over time (a payload picked up mid-run); default the
+        plant's own constant ``parameters()``. The logged V uses the current ones.
+    log_every : int
+        Log every k-th step (default every step); the log may use at most
+        :data:`MAX_LOG_BYTES`.
+    bounds : Bounds, optional
+        Physical bounds that stop a diverging run (defaults derived from the robot).
+    max_evaluations, max_seconds : optional
+        Budget of the scipy method (right-hand-side evaluations, wall-clock seconds).
     progress : callable, optional
-        ``progress(k, n_steps)``, called about 200 times along a Python-engine run (a UI's
-        progress bar), and at the start and end of a compiled run.
+        ``progress(k, n_steps)``, called between chunks of the run (a UI's progress bar).
+    backend : None or "compiled"
+        Accepted for compatibility; there is one engine.
 
     Returns
     -------
     SimulationResult
+        Status "ok", "diverged", "failed" or "interrupted", with every signal computed.
     """
     if not isinstance(plant, ManipulatorModel):
         raise ValidationError("plant", "a ManipulatorModel", plant)
-    if not isinstance(controller, (MRAC, ModelBased)):
-        raise ValidationError("controller", "an MRAC or ModelBased controller", controller)
+    if not isinstance(controller, Controller):
+        raise ValidationError("controller", "a tvic controller (tvic.controllers.Controller)",
+                              controller)
     if not isinstance(task, ImpedanceTask):
         raise ValidationError("task", "an ImpedanceTask", task)
+    if backend not in (None, "auto", "compiled"):
+        raise ValidationError("backend", "None or 'compiled' (there is one engine)", backend)
     n = plant.n_dof
     if task.n_dof != n:
         raise ValidationError("task", f"{n} joints (the plant's)", task.n_dof)
@@ -106,161 +326,300 @@ def simulate(plant: ManipulatorModel, controller, task: ImpedanceTask, load: Pro
             "controller.model", f"the plant's parameterisation ({n} joints, {plant.n_params} "
             "parameters; V of Theorem 1 compares rho_hat with the plant's rho)",
             f"{controller.model.n_dof} joints, {controller.model.n_params} parameters")
-    if (isinstance(controller, ModelBased) and controller.damping_gamma is None
-            and task.damping is None):
+    if getattr(controller, "needs_task_damping", False) and task.damping is None:
         raise ValidationError("task.damping", "a damping profile D(t) for the model-based law "
                               "(or the controller's damping_gamma)", None)
-    load = Constant(np.zeros(n)) if load is None else as_profile("load", load, (n,))
+    dt = V.scalar("dt", dt, positive=True)
+    horizon = V.scalar("horizon", horizon, positive=True)
+    if dt > horizon:
+        raise ValidationError("dt", f"a step no longer than the horizon ({horizon} s)", dt)
     n_steps = V.whole_steps(horizon, dt)
-    dt = float(dt)
     _choice("control", control, CONTROL_MODES)
     _choice("method", method, METHODS)
-    _choice("backend", backend, BACKENDS)
+    log_every = V.positive_int("log_every", log_every)
+    rtol = V.scalar("rtol", rtol, positive=True)
+    atol = V.scalar("atol", atol, positive=True)
     hold = 1
     if control_period is not None:
         cp = V.scalar("control_period", control_period, positive=True)
+        if cp > n_steps * dt * (1 + 1e-12):
+            raise ValidationError("control_period", f"a period no longer than the horizon "
+                                  f"({n_steps * dt} s)", cp)
         hold = round(cp / dt)
         if hold < 1 or abs(hold * dt - cp) > 1e-9 * cp:
             raise ValidationError("control_period", f"a whole multiple of dt={dt} s", cp)
     if control == "continuous" and hold != 1:
-        raise ValidationError("control_period", "None with continuous control (use control='sampled')",
-                              control_period)
+        raise ValidationError("control_period", "None with continuous control (use "
+                              "control='sampled')", control_period)
+    chain = Chain() if chain is None else chain
+    if not isinstance(chain, Chain):
+        raise ValidationError("chain", "a tvic.simulation.Chain", chain)
+    if chain.needs_ticks and control != "sampled":
+        raise ValidationError("control", "'sampled' with chain elements other than saturation "
+                              f"({[e.kind for e in chain.elements]})", control)
+    if control == "continuous" and chain.get("saturation") and controller.acc_feedback:
+        raise ValidationError("chain", "no saturation with an acceleration-feedback law under "
+                              "continuous control (the algebraic loop would be clipped)",
+                              "saturation")
+    if method == "scipy" and control != "continuous":
+        raise ValidationError("control", "'continuous' with method='scipy'", control)
+    bounds = Bounds() if bounds is None else bounds
+    if not isinstance(bounds, Bounds):
+        raise ValidationError("bounds", "a tvic.simulation.Bounds", bounds)
+    b = bounds.resolve(plant, controller.n_state)
+    layout = LogLayout(n, controller.n_state)
+    n_rows = n_steps // log_every + 1
+    if n_rows * layout.width * 8 > MAX_LOG_BYTES:
+        raise ValidationError("horizon", f"a log of at most {MAX_LOG_BYTES / 2**30:.0f} GiB "
+                              f"(use log_every; this run would log {n_rows} rows of "
+                              f"{layout.width} numbers)", horizon)
+    load = Constant(np.zeros(n)) if load is None else as_profile("load", load, (n,))
+    check_spd_profile("task.stiffness", task.stiffness, t_end=n_steps * dt)
+    if task.damping is not None:
+        check_spd_profile("task.damping", task.damping, t_end=n_steps * dt)
     ref0 = task.reference(0.0)
     q0 = ref0.qd.copy() if q0 is None else V.array("q0", q0, (n,))
     dq0 = np.zeros(n) if dq0 is None else V.array("dq0", dq0, (n,))
-    state0 = controller.initial_state(rho0)
+    x0 = controller.initial_state(rho0)
     if plant_params is not None:
         plant_params = as_profile("plant_params", plant_params, (plant.n_params,))
+    max_evaluations = V.positive_int("max_evaluations", max_evaluations)
+    if max_seconds is not None:
+        max_seconds = V.scalar("max_seconds", max_seconds, positive=True)
+
+    cl = ClosedLoop(plant, controller, task, load, chain, plant_params, hold * dt)
     meta = {
         "plant": plant.name, "controller": controller.name, "n_dof": n, "dt": dt,
         "horizon": n_steps * dt, "n_steps": n_steps, "control": control,
-        "control_period": hold * dt, "method": method,
-        "breakpoints": np.unique(np.concatenate([task.breakpoints, load.breakpoints])).tolist(),
+        "control_period": hold * dt, "method": method, "backend": "compiled",
+        "log_every": log_every,
+        "breakpoints": np.unique(np.concatenate([task.breakpoints, load.breakpoints] + (
+            [plant_params.breakpoints] if plant_params is not None else []))).tolist(),
         "rho_true": plant.parameters().tolist(),
         "parameter_names": plant.parameter_names,
+        "joint_names": plant.joint_names,
         "gamma": getattr(controller, "gamma", None) or getattr(controller, "damping_gamma", None),
+        "chain": [{"type": e.kind, **{k: _plain(v) for k, v in vars(e).items()}}
+                  for e in chain.elements],
+        "bounds": {k: v.tolist() for k, v in b.items()},
     }
+    opts = Opts(dt, n_steps, control == "sampled", hold,
+                bool(chain.has_sensing), b["q"], b["dq"], b["rho_hat"], b["tau"])
     if method == "scipy":
-        if control != "continuous":
-            raise ValidationError("control", "'continuous' with method='scipy'", control)
-        from ._python import run_scipy
+        meta.update(rtol=rtol, atol=atol)
+        return _run_scipy(cl, q0, dq0, x0, opts, layout, log_every, meta, rtol, atol,
+                          max_evaluations, max_seconds)
+    return _run_rk4(cl, q0, dq0, x0, opts, layout, log_every, meta, progress)
 
-        meta.update(backend="scipy", rtol=rtol, atol=atol)
-        return run_scipy(plant, controller, task, load, q0, dq0, state0, dt, n_steps,
-                         rtol, atol, meta, plant_params)
-    can_compile = (plant.kernels is not None and controller.model.kernels is plant.kernels)
-    if backend == "compiled" and not can_compile:
-        raise ValidationError("backend", "'python' or 'auto' for models without compiled kernels",
-                              backend)
-    if backend == "compiled" and plant_params is not None:
-        raise ValidationError("backend", "'python' or 'auto' with time-varying plant_params", backend)
-    if backend == "python" or not can_compile or plant_params is not None:
-        from ._python import run_python
 
-        meta["backend"] = "python"
-        return run_python(plant, controller, task, load, q0, dq0, state0, dt, n_steps,
-                          control == "sampled", hold, meta, plant_params, progress)
-    meta["backend"] = "compiled"
+def _plain(v):
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, tuple):
+        return [_plain(x) for x in v]
+    return v
+
+
+def _new_log(layout, n_rows, sched, log_every):
+    off = np.array([layout.offset(f.name) for f in FIELDS[1:]], dtype=np.int64)
+    return LogRec(np.zeros((n_rows, layout.width)), off, log_every, sched)
+
+
+def _run_rk4(cl: ClosedLoop, q0, dq0, x0, O, layout, log_every, meta, progress):
+    P, Cm, ctl, ga, gb, S, cs = cl.workspace(q0, dq0, x0)
+    L = _new_log(layout, O.n_steps // log_every + 1, cl.T.has_sched, log_every)
+    total = O.n_steps + 1
+    k, chunk = 0, 2048
+    status = E.OK
+    interrupted = False
     if progress is not None:
-        progress(0, n_steps)
-    res = _run_compiled(plant, controller, task, load, q0, dq0, state0, dt, n_steps,
-                        control == "sampled", hold, meta)
-    if progress is not None:
-        progress(n_steps, n_steps)
+        progress(0, O.n_steps)
+    try:
+        while k < total:
+            k1 = min(total, k + chunk)
+            t0 = time.perf_counter()
+            status = E.run(P, Cm, ctl, cl.T, ga, gb, S, cl.chain_consts, cs, L, O, k, k1)
+            el = time.perf_counter() - t0
+            if status != E.OK:
+                break
+            k = k1
+            if progress is not None:
+                progress(min(k, O.n_steps), O.n_steps)
+            # chunks of about 0.1 s, so that signals and progress bars are served
+            chunk = int(min(max(chunk * 0.1 / max(el, 1e-6), 256), 1 << 22))
+    except KeyboardInterrupt:
+        interrupted = True
+    n_kept = int(S.n_rows[0])
+    res = SimulationResult(layout.views(L.rows[:n_kept], O.dt * log_every), meta=meta)
+    res.meta["chain_counters"] = counters_dict(cs.counts, cl.chain)
+    if interrupted:
+        res.status = "interrupted"
+        t = (n_kept - 1) * log_every * O.dt if n_kept else 0.0
+        res.message = (f"interrupted after {n_kept} logged samples (t = {t:.6g} s); "
+                       "the computed part is kept")
+    elif status != E.OK:
+        res.status = "failed" if status == E.DROP_BURST else "diverged"
+        res.message = failure_message(S, O.dt, cl.plant, cl.controller)
     return res
 
 
-def controller_spec(controller, n: int, p: int, rho_plant=None):
-    """Pack a controller's constant parameters for the compiled loop.
-
-    ``I_SAME`` marks a controller whose model evaluation (gains of MRAC with fixed
-    ``gain_rho``, or the model of law (4)) uses exactly the plant's parameters, so the plant
-    reuses it instead of evaluating the same M, C, N again.
-    """
-    from . import _compiled as C
-
-    ci = np.zeros(8, dtype=np.int64)
-    cf = np.zeros(4)
-    eye = np.eye(p)
-    if isinstance(controller, MRAC):
-        ci[C.I_LAMBDA_DOT] = controller.include_lambda_dot
-        ci[C.I_FORCE_COMP] = controller.force_compensation
-        ci[C.I_ADAPT] = controller.adapt
-        ci[C.I_GAIN_EST] = controller.gains_from_estimate
-        ci[C.I_GDIAG] = controller._gdiag
-        cf[C.F_GAMMA] = controller.gamma
-        cf[C.F_FLOOR] = controller.mass_floor
-        rho_g = np.zeros(p) if controller.gain_rho is None else controller.gain_rho
-        ci[C.I_SAME] = (rho_plant is not None and controller.gain_rho is not None
-                        and np.array_equal(controller.gain_rho, rho_plant))
-        return (C.KIND_MRAC, ci, cf, controller._Ginv, controller.Gamma, np.zeros((n, n)),
-                np.ascontiguousarray(rho_g), np.zeros(p))
-    ci[C.I_H_MODEL] = controller.H is None
-    ci[C.I_D_THM2] = controller.damping_gamma is not None
-    cf[C.F_ALPHA] = controller.alpha
-    cf[C.F_DGAMMA] = controller.damping_gamma or 0.0
-    rho_g = controller.damping_rho if controller.damping_rho is not None else np.zeros(p)
-    H = controller.H if controller.H is not None else np.zeros((n, n))
-    ci[C.I_SAME] = rho_plant is not None and np.array_equal(controller.model_rho, rho_plant)
-    return (C.KIND_MODEL_BASED, ci, cf, eye, eye, H, np.ascontiguousarray(rho_g),
-            np.ascontiguousarray(controller.model_rho))
-
-
-def function_tuple(kernels):
-    """Model kernels as one-element tuples, which numba types as first-class function types
-    (a plain tuple of dispatchers would be typed per function and defeat the disk cache)."""
-    return tuple((f,) for f in kernels)
-
-
-def _alloc_logs(N, n, p):
-    return (np.zeros((N, n)), np.zeros((N, n)), np.zeros((N, n)), np.zeros((N, n)),
-            np.zeros((N, n)), np.zeros((N, n)), np.zeros((N, p)), np.zeros((N, n)),
-            np.zeros(N), np.zeros((N, n, n)), np.zeros((N, n, n)), np.zeros(N))
-
-
-def _signals_from_logs(logs, dt, n_kept, p_state):
-    (q, dq, qd, dqd, tau, te, rho, s, Vv, K, D, kd) = (a[:n_kept] for a in logs)
-    t = np.arange(n_kept) * dt
-    return {"t": t, "q": q, "dq": dq, "q_d": qd, "dq_d": dqd, "e": q - qd, "de": dq - dqd,
-            "tau_a": tau, "tau_e": te, "rho_hat": rho[:, :p_state], "s": s, "V": Vv, "K": K,
-            "D": D, "kd_min_eig": kd}
-
-
-def failure_message(status, step, quantity, index, dt, joint_names, param_names):
-    from . import _compiled as C
-
+def failure_message(S, dt, plant, controller) -> str:
+    """The account of a stopped run, naming the step, the time and the cause."""
+    status, step, what, j = (int(v) for v in S.info)
     t = step * dt
-    if status == C.SINGULAR_GAIN:
-        return f"step {step} (t = {t:.6g} s): the inertia matrix used in the gains is singular"
-    if status == C.SINGULAR_PLANT:
-        return f"step {step} (t = {t:.6g} s): the plant's inertia matrix is singular"
-    qname = C.QUANTITIES[quantity]
-    names = param_names if qname == "rho_hat" else joint_names
-    which = names[index] if index < len(names) else str(index)
-    return (f"diverged at step {step} (t = {t:.6g} s): {qname} of {which} "
-            f"(index {index}) is not finite")
+    head = f"step {step} (t = {t:.6g} s)"
+    if status == E.CONTROLLER:
+        return f"diverged at {head}: the controller stopped: {STATUS_MESSAGES.get(what, what)}"
+    if status == E.SINGULAR_PLANT:
+        return f"diverged at {head}: the plant's inertia matrix is singular or not finite"
+    if status == E.DROP_BURST:
+        return (f"failed at {head}: {what} consecutive control packets dropped, more than the "
+                "chain's max_burst")
+    qname = E.QUANTITIES[what]
+    names = (plant.parameter_names if controller.n_state == plant.n_params else
+             [f"x{i + 1}" for i in range(controller.n_state)]) if qname == "rho_hat" \
+        else plant.joint_names
+    which = names[j] if j < len(names) else str(j)
+    val, bound = float(S.val[0]), float(S.val[1])
+    if status == E.NONFINITE:
+        return f"diverged at {head}: {qname} of {which} (index {j}) is not finite ({val})"
+    unit = {"q": "rad", "dq": "rad/s", "tau_a": "Nm", "rho_hat": ""}[qname]
+    key = {"q": "q", "dq": "dq", "tau_a": "tau", "rho_hat": "rho_hat"}[qname]
+    return (f"diverged at {head}: {qname} of {which} (index {j}) = {val:.6g} {unit} is beyond "
+            f"its bound {bound:.6g} {unit} (Bounds.{key}; pass bounds= to change it)")
 
 
-def _run_compiled(plant, controller, task, load, q0, dq0, state0, dt, n_steps, sampled, hold, meta):
-    from . import _compiled as C
+def _run_scipy(cl, q0, dq0, x0, O, layout, log_every, meta, rtol, atol, max_evals, max_seconds):
+    """DOP853 between consecutive breakpoints; a piecewise definition is evaluated on the
+    open-left interval it holds on (t just after a breakpoint uses the right piece)."""
+    from scipy.integrate import solve_ivp
 
-    n, p = plant.n_dof, plant.n_params
-    kind, ci, cf, Ginv, Gamma, H, rho_g, rho_m = controller_spec(controller, n, p,
-                                                                 plant.parameters())
-    rho0 = state0 if state0.size == p else np.zeros(p)
-    has_D = task.damping is not None
-    Dsig = task.damping.signal if has_D else Constant(np.zeros((n, n))).signal
-    logs = _alloc_logs(n_steps + 1, n, p)
-    status, step, quantity, index = C.run(
-        function_tuple(plant.kernels), np.ascontiguousarray(plant.parameters()), kind, ci, cf, Ginv, Gamma,
-        H, rho_g, rho_m, task.trajectory.signal.arrays(), task.stiffness.signal.arrays(),
-        Dsig.arrays(), has_D, load.signal.arrays(), q0, dq0, np.ascontiguousarray(rho0), dt,
-        n_steps, sampled, hold, logs)
-    ok = status == C.OK
-    n_kept = n_steps + 1 if ok else step
-    res = SimulationResult(_signals_from_logs(logs, dt, n_kept, controller.n_state), meta=meta)
-    if not ok:
-        res.status = "diverged"
-        res.message = failure_message(status, step, quantity, index, dt, plant.joint_names,
-                                      plant.parameter_names)
+    P, Cm, ctl, ga, gb, S, cs = cl.workspace(q0, dq0, x0)
+    n, p = cl.n, cl.p
+    T = O.n_steps * O.dt
+    grid = np.arange(O.n_steps + 1) * O.dt
+    keep = np.arange(0, O.n_steps + 1, log_every)
+    bps = [b for b in meta["breakpoints"] if 0.0 < b < T]
+    edges = [0.0] + bps + [T]
+    X = np.full((O.n_steps + 1, 2 * n + p), np.nan)
+    x = np.concatenate([q0, dq0, x0])
+    X[0] = x
+    ydot = np.zeros(2 * n + p)
+    count = [0]
+    t_start = time.perf_counter()
+
+    class _Stop(Exception):
+        pass
+
+    done, status, message = 1, "ok", ""
+    try:
+        for a, bnd in zip(edges[:-1], edges[1:]):
+            t_left = np.nextafter(a, np.inf)
+
+            def f(t, y):
+                count[0] += 1
+                if count[0] > max_evals or (max_seconds is not None and count[0] % 256 == 0
+                                            and time.perf_counter() - t_start > max_seconds):
+                    raise _Stop()
+                st = E.rhs(P, Cm, ctl, cl.T, ga, S, cl.chain_consts, cs,
+                           t_left if t <= a else t, np.ascontiguousarray(y), ydot)
+                if st != E.OK:
+                    ydot[:] = np.nan
+                return ydot.copy()
+
+            idx = np.flatnonzero((grid > a) & (grid <= bnd + 1e-12))
+            sol = solve_ivp(f, (a, bnd), x, method="DOP853", rtol=rtol, atol=atol,
+                            t_eval=grid[idx])
+            m = sol.y.shape[1]
+            if m:
+                X[idx[:m]] = sol.y.T
+            ok_rows = np.all(np.isfinite(X[idx[:m]]), axis=1) if m else np.zeros(0, bool)
+            good = int(np.argmin(ok_rows)) if m and not ok_rows.all() else m
+            done = int(idx[0]) + good if idx.size else done
+            if sol.status != 0 or good < idx.size:
+                status, message = "diverged", (f"the scipy solver stopped on ({a}, {bnd}] s at "
+                                               f"t = {grid[done - 1]:.6g} s: {sol.message}")
+                break
+            x = sol.y[:, -1]
+    except _Stop:
+        status = "failed"
+        why = (f"more than {max_evals} right-hand-side evaluations" if count[0] > max_evals
+               else f"more than {max_seconds} s of wall-clock time")
+        done = int(np.flatnonzero(np.all(np.isfinite(X), axis=1))[-1]) + 1
+        message = f"the scipy solver used its budget ({why}) by t = {grid[done - 1]:.6g} s"
+    except KeyboardInterrupt:
+        status = "interrupted"
+        done = int(np.flatnonzero(np.all(np.isfinite(X), axis=1))[-1]) + 1
+        message = f"interrupted at t = {grid[done - 1]:.6g} s; the computed part is kept"
+    rows = keep[keep < done]
+    L = _new_log(layout, len(rows), cl.T.has_sched, log_every)
+    Y = np.ascontiguousarray(X[rows])
+    kept = E.log_states(P, Cm, ctl, cl.T, ga, S, cl.chain_consts, cs, L, O, Y, grid[rows],
+                        len(rows))
+    res = SimulationResult(layout.views(L.rows[:kept], O.dt * log_every), status, message, meta)
+    res.meta["rhs_evaluations"] = count[0]
     return res
+
+
+class ControlStepper:
+    """The compiled controller and chain for a plant stepped by an outside engine (MuJoCo):
+    :meth:`tick` runs one control period (sense, control, actuate) through the same
+    compiled function as the engine's sampled control, and returns the torque to hold.
+
+    Parameters
+    ----------
+    controller : Controller
+    task : ImpedanceTask
+    control_period : float
+        T [s] (the controller state advances by forward Euler over T at each tick).
+    chain : Chain, optional
+    load : Profile, optional
+        The external torque the controller measures (law (36)); zero if omitted.
+    rho0 : array, optional
+        Initial controller state.
+    """
+
+    def __init__(self, controller: Controller, task: ImpedanceTask, control_period: float, *,
+                 chain: Chain | None = None, load: Profile | None = None, rho0=None):
+        n = controller.model.n_dof
+        self.period = V.scalar("control_period", control_period, positive=True)
+        load = Constant(np.zeros(n)) if load is None else as_profile("load", load, (n,))
+        self.cl = ClosedLoop(controller.model, controller, task, load,
+                             Chain() if chain is None else chain, None, self.period)
+        x0 = controller.initial_state(rho0)
+        z = np.zeros(n)
+        self._P, self._Cm, self._ctl, self._g, _, self._S, self._cs = self.cl.workspace(z, z, x0)
+
+    @property
+    def state(self) -> np.ndarray:
+        """The controller state (a copy)."""
+        return self._S.x.copy()
+
+    @property
+    def counters(self) -> dict:
+        return counters_dict(self._cs.counts, self.cl.chain)
+
+    def tick(self, t: float, q, dq, ddq=None) -> np.ndarray:
+        """One control period at time ``t`` from the measured ``(q, dq)`` (and the last
+        acceleration, for acceleration-feedback laws): the torque to apply until the next
+        tick, shape (n,) [Nm].
+
+        Raises
+        ------
+        NumericalError
+            When the controller stops or too many packets were dropped.
+        """
+        from ..errors import NumericalError
+
+        n = self.cl.n
+        q = V.array("q", q, (n,))
+        dq = V.array("dq", dq, (n,))
+        a = np.zeros(n) if ddq is None else V.array("ddq", ddq, (n,))
+        t = V.scalar("t", t)
+        E.eval_slot(self.cl.T, self._g, t)
+        st = E.tick(self._Cm, self._ctl, self._g, self._S, self.cl.chain_consts, self._cs, t, q,
+                    dq, self._S.x, a, self.period)
+        if st != E.OK:
+            self._S.info[0], self._S.info[1] = st, 0
+            raise NumericalError(failure_message(self._S, 0.0, self.cl.plant, self.cl.controller))
+        return self._S.tau_hold.copy()

@@ -7,21 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-#: Units of the logged signals.
-UNITS = {
-    "t": "s", "q": "rad", "dq": "rad/s", "q_d": "rad", "dq_d": "rad/s", "e": "rad",
-    "de": "rad/s", "tau_a": "Nm", "tau_e": "Nm", "rho_hat": "model units", "s": "rad/s",
-    "V": "J", "K": "Nm/rad", "D": "Nm s/rad", "kd_min_eig": "kg m^2 / s (eigenvalue of K_D)",
-}
-DESCRIPTIONS = {
-    "t": "time on the grid t_k = k dt", "q": "joint positions", "dq": "joint velocities",
-    "q_d": "desired positions", "dq_d": "desired velocities", "e": "position error q - q_d",
-    "de": "velocity error", "tau_a": "actuation torque", "tau_e": "external torque",
-    "rho_hat": "parameter estimate", "s": "sliding variable s = dq - dq_r (MRAC)",
-    "V": "Lyapunov function (Theorem 1 for MRAC, Remark 1 for the model-based law)",
-    "K": "stiffness K(t)", "D": "damping of the target closed loop D(t)",
-    "kd_min_eig": "smallest eigenvalue of the symmetric part of K_D (MRAC)",
-}
+from .layout import DESCRIPTIONS, UNITS  # the one log layout
 
 
 @dataclass
@@ -33,7 +19,9 @@ class SimulationResult:
     signals : dict of str to ndarray
         Time-first arrays, ``signals["q"].shape == (n_samples, n_dof)``; see :data:`UNITS`.
     status : str
-        ``"ok"`` or ``"diverged"`` (the arrays then end at the last finite sample).
+        ``"ok"``, ``"diverged"`` (a value left its bound or turned non-finite), ``"failed"``
+        (a chain element or a solver budget stopped the run) or ``"interrupted"``; the
+        arrays then end at the last sample computed.
     message : str
         Human-readable account of a failure ("" when ok).
     meta : dict
@@ -54,6 +42,12 @@ class SimulationResult:
     @property
     def ok(self) -> bool:
         return self.status == "ok"
+
+    @property
+    def chain(self) -> dict:
+        """What each chain element did: ``{name: {"count", "first_t", "last_t"}}`` (ticks at
+        which it changed the signal, first and last time [s])."""
+        return self.meta.get("chain_counters", {})
 
     @property
     def n_samples(self) -> int:

@@ -1,0 +1,365 @@
+r"""The one closed-loop engine (compiled): plant, sensing chain, controller, actuation chain.
+
+Every model with compiled dynamics (:meth:`tvic.models.base.ManipulatorModel.compiled`) and
+every controller type (:meth:`tvic.controllers.Controller.compiled`) runs through the
+functions below; the engine calls the controller's compiled ``step`` through numba's
+first-class function types and reads nothing inside its constants.
+
+- :func:`deriv`: the closed-loop right-hand side at one instant under continuous control
+  (controller at every evaluation, saturation as a static map, the plant's forward dynamics
+  with the acceleration-feedback loop solved exactly). The RK4 stages and the adaptive
+  solver's right-hand side (:func:`rhs`) are this function.
+- :func:`tick`: one control period of sampled control (sensing chain, controller, actuation
+  chain, forward Euler of the controller state). The fixed-step loop calls it, and so does a
+  plant stepped by an outside engine (:class:`tvic.simulation.ControlStepper`).
+- :func:`run`: the fixed-step RK4 driver on the exact grid ``t_k = k dt``, continuous or
+  sampled, over steps ``[k0, k1)`` of a run whose whole state lives in the workspace records
+  (so a run proceeds in chunks: Python signal handlers and progress bars run between them),
+  logging every ``log_every``-th step, stopping at the first non-finite value or bound.
+
+Records (named tuples, built by :mod:`tvic.simulation`): ``P`` the plant (compiled model
+functions, data and scratch, its parameters and their schedule), ``Cm`` the controller's
+model, ``ctl`` the controller (step, diag, constants, scratch), ``T`` the task signals,
+``ga``/``gb`` reference slots for the grid and half-step times, ``S`` the engine state,
+``cc``/``cs`` the chain's constants and state, ``L`` the log, ``O`` the options.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+import numba as nb
+
+from .. import _dispatch as D
+from .._nb import inline_kernel, kernel, solve_into
+from .._signal_kernel import signal_eval
+from .chain import actuate, saturate, sense
+
+#: The loops (they allocate nothing after entry; the GIL is released, so runs in several
+#: threads proceed in parallel).
+njit_nogil = nb.njit(cache=True, error_model="numpy", nogil=True, _nrt=False)
+
+# status codes of the engine (S.info[0])
+OK, CONTROLLER, SINGULAR_PLANT, NONFINITE, BOUND, DROP_BURST = range(6)
+#: Quantities named in S.info[2] when the status is NONFINITE or BOUND.
+QUANTITIES = ("q", "dq", "rho_hat", "tau_a")
+
+
+@inline_kernel
+def eval_slot(T, g, t):
+    """Task, load and plant parameters at ``t`` into the slot ``g`` (memoised on ``t``)."""
+    if g.t[0] == t:
+        return
+    tr = T.traj
+    signal_eval(t, tr[0], tr[1], tr[2], tr[3], g.ref.qd, g.ref.dqd, g.ref.ddqd)
+    k = T.K
+    signal_eval(t, k[0], k[1], k[2], k[3], g.Kf, g.dKf, g.snn)
+    if T.has_D:
+        d = T.D
+        signal_eval(t, d[0], d[1], d[2], d[3], g.Df, g.snn, g.snn)
+    ld = T.load
+    signal_eval(t, ld[0], ld[1], ld[2], ld[3], g.te, g.sn, g.sn)
+    if T.has_sched:
+        sc = T.sched
+        signal_eval(t, sc[0], sc[1], sc[2], sc[3], g.rho, g.sp, g.sp)
+    g.t[0] = t
+
+
+@inline_kernel
+def _chol_solve(M, b, x, L):
+    """Solve ``M x = b`` for symmetric positive-definite ``M`` by Cholesky (into ``L``);
+    False when ``M`` is not positive definite."""
+    n = M.shape[0]
+    for j in range(n):
+        acc = M[j, j]
+        for k in range(j):
+            acc -= L[j, k] * L[j, k]
+        if not acc > 0.0:
+            return False
+        d = np.sqrt(acc)
+        L[j, j] = d
+        for i in range(j + 1, n):
+            a = M[i, j]
+            for k in range(j):
+                a -= L[i, k] * L[j, k]
+            L[i, j] = a / d
+    for i in range(n):
+        a = b[i]
+        for k in range(i):
+            a -= L[i, k] * x[k]
+        x[i] = a / L[i, i]
+    for i in range(n - 1, -1, -1):
+        a = x[i]
+        for k in range(i + 1, n):
+            a -= L[k, i] * x[k]
+        x[i] = a / L[i, i]
+    return True
+
+
+@inline_kernel
+def plant_accel(P, rho, q, dq, tau, A, use_A, te, S, ddq):
+    """The plant's acceleration under ``tau + A q''`` and the load ``te``:
+    ``(M - A) q'' = tau + te - C dq - N`` (M and h left in ``S``). False when singular."""
+    n = q.shape[0]
+    D.mass(P.data, P.work, q, rho, S.Mp)
+    D.bias(P.data, P.work, q, dq, rho, S.h)
+    for i in range(n):
+        S.rhs[i] = tau[i] + te[i] - S.h[i]
+    if use_A:
+        for i in range(n):
+            for j in range(n):
+                S.Ma[i, j] = S.Mp[i, j] - A[i, j]
+        return solve_into(S.Ma, S.rhs, ddq, S.sw)
+    return _chol_solve(S.Mp, S.rhs, ddq, S.Ma)
+
+
+@inline_kernel
+def deriv(P, Cm, ctl, T, g, S, cc, cs, t, q, dq, x, kq, kv, kx, count):
+    """Continuous-control closed loop at ``(t, q, dq, x)``: writes ``(q', q'', x')`` into
+    ``(kq, kv, kx)``, the command ``S.tau_cmd`` and the applied torque ``S.tau_app``.
+    Returns an engine status (the controller's own code in ``S.info[2]``)."""
+    n = q.shape[0]
+    eval_slot(T, g, t)
+    rho = g.rho if T.has_sched else P.rho
+    st = D.step(ctl.consts, ctl.work, Cm.data, Cm.work, t, q, dq, g.ref, x, g.te,
+                     S.tau, S.A, kx)
+    if st != 0:
+        S.info[2] = st
+        return CONTROLLER
+    saturate(cc, cs, t, S.tau, count)
+    if not plant_accel(P, rho, q, dq, S.tau, S.A, ctl.acc, g.te, S, kv):
+        return SINGULAR_PLANT
+    for i in range(n):
+        kq[i] = dq[i]
+        acc = S.tau[i]
+        if ctl.acc:
+            for j in range(n):
+                acc += S.A[i, j] * kv[j]
+        S.tau_cmd[i] = acc
+        S.tau_app[i] = acc
+    return OK
+
+
+@inline_kernel
+def tick(Cm, ctl, g, S, cc, cs, t, q, dq, x, ddq_meas, period):
+    """One control period of sampled control at the tick time ``t`` (the slot ``g`` holds
+    the task at ``t``): sense, control, actuate; the held torque goes to ``S.tau_hold`` and
+    the controller state is advanced by forward Euler over ``period``. Returns a status."""
+    n = q.shape[0]
+    sense(cc, cs, t, q, dq, S.yq, S.ydq)
+    st = D.step(ctl.consts, ctl.work, Cm.data, Cm.work, t, S.yq, S.ydq, g.ref, x,
+                     g.te, S.tau, S.A, S.dx)
+    if st != 0:
+        S.info[2] = st
+        return CONTROLLER
+    for i in range(n):
+        acc = S.tau[i]
+        if ctl.acc:
+            for j in range(n):
+                acc += S.A[i, j] * ddq_meas[j]
+        S.tau_cmd[i] = acc
+    burst = actuate(cc, cs, t, S.tau_cmd, S.tau_hold)
+    if burst > 0:
+        S.info[2] = burst
+        return DROP_BURST
+    for i in range(x.shape[0]):
+        x[i] += period * S.dx[i]
+    return OK
+
+
+@inline_kernel
+def _first_bad(x, bound):
+    for i in range(x.shape[0]):
+        if not np.isfinite(x[i]):
+            return i, True
+        if abs(x[i]) > bound[i]:
+            return i, False
+    return -1, False
+
+
+@inline_kernel
+def _check(S, O, k, which, x):
+    """Non-finite values or bound violations of quantity ``which`` at step ``k``."""
+    b = O.bq if which == 0 else (O.bdq if which == 1 else (O.bx if which == 2 else O.btau))
+    j, nonfinite = _first_bad(x, b)
+    if j < 0:
+        return False
+    S.info[0] = NONFINITE if nonfinite else BOUND
+    S.info[1] = k
+    S.info[2] = which
+    S.info[3] = j
+    S.val[0] = x[j]
+    S.val[1] = b[j]
+    return True
+
+
+@inline_kernel
+def write_row(L, row, q, dq, ref, tau_cmd, tau_app, te, x, diag, K, n):
+    off = L.off
+    r = L.rows[row]
+    for i in range(n):
+        r[off[0] + i] = q[i]
+        r[off[1] + i] = dq[i]
+        r[off[2] + i] = ref.qd[i]
+        r[off[3] + i] = ref.dqd[i]
+        r[off[4] + i] = q[i] - ref.qd[i]
+        r[off[5] + i] = dq[i] - ref.dqd[i]
+        r[off[6] + i] = tau_cmd[i]
+        r[off[7] + i] = tau_app[i]
+        r[off[8] + i] = te[i]
+    for i in range(x.shape[0]):
+        r[off[9] + i] = x[i]
+    for i in range(n * n):
+        r[off[10] + i] = K[i]
+    # the controller's diagnostics block: s (n), V, kd_min_eig, D (n*n)
+    for i in range(diag.shape[0]):
+        r[off[11] + i] = diag[i]
+
+
+@inline_kernel
+def _log(P, Cm, ctl, g, S, L, row, q, dq, x):
+    """Row ``row`` of the log at the current state (``S.Mp`` holds the plant's M there)."""
+    n = q.shape[0]
+    rho = g.rho if L.sched else P.rho
+    D.diag(ctl.consts, ctl.work, Cm.data, Cm.work, q, dq, g.ref, x, S.Mp, rho,
+                S.diag)
+    write_row(L, row, q, dq, g.ref, S.tau_cmd, S.tau_app, g.te, x, S.diag, g.Kf, n)
+    S.n_rows[0] = row + 1
+
+
+@njit_nogil
+def run(P, Cm, ctl, T, ga, gb, S, cc, cs, L, O, k0, k1):
+    """Steps ``k0 <= k < k1`` of the run (``k = n_steps`` only logs). Returns the engine
+    status; on a stop ``S.info`` holds (status, step, quantity or code, index), ``S.val``
+    the offending value and its bound, and ``S.n_rows[0]`` the rows written."""
+    n = S.q.shape[0]
+    p = S.x.shape[0]
+    dt = O.dt
+    h = 0.5 * dt
+    q, dq, x = S.q, S.dq, S.x
+    kq, kv, kx = S.kq, S.kv, S.kx
+    for k in range(k0, k1):
+        t = k * dt
+        logged = k % L.every == 0
+        row = k // L.every
+        if O.sampled:
+            eval_slot(T, ga, t)
+            is_tick = k % O.hold == 0
+            if is_tick:
+                st = tick(Cm, ctl, ga, S, cc, cs, t, q, dq, x, S.ddq_meas, O.hold * dt)
+                if st != OK:
+                    return _stop(S, st, k)
+            rho = ga.rho if T.has_sched else P.rho
+            for i in range(n):
+                S.tau_app[i] = S.tau_hold[i]
+            if not plant_accel(P, rho, q, dq, S.tau_hold, S.A0, False, ga.te, S, kv[0]):
+                return _stop(S, SINGULAR_PLANT, k)
+            if _check(S, O, k, 3, S.tau_app):
+                return S.info[0]
+            if logged:
+                # diagnostics at the true state and the state before this tick's update:
+                # the controller's work from a step there (the tick's own when it saw the
+                # true state)
+                if O.diag_step or not is_tick:
+                    st = D.step(ctl.consts, ctl.work, Cm.data, Cm.work, t, q, dq,
+                                     ga.ref, S.x_log, ga.te, S.tau, S.A, S.dx2)
+                    if st != 0:
+                        S.info[2] = st
+                        return _stop(S, CONTROLLER, k)
+                _log(P, Cm, ctl, ga, S, L, row, q, dq, S.x_log)
+            for i in range(n):
+                S.ddq_meas[i] = kv[0, i]
+            if k == O.n_steps:
+                break
+            for i in range(n):
+                kq[0, i] = dq[i]
+                S.qs[i] = q[i] + h * dq[i]
+                S.dqs[i] = dq[i] + h * kv[0, i]
+            eval_slot(T, gb, (k + 0.5) * dt)
+            for stage in range(1, 4):
+                g = gb if stage < 3 else ga
+                if stage == 3:
+                    eval_slot(T, ga, (k + 1) * dt)
+                rho = g.rho if T.has_sched else P.rho
+                if not plant_accel(P, rho, S.qs, S.dqs, S.tau_hold, S.A0, False, g.te, S,
+                                   kv[stage]):
+                    return _stop(S, SINGULAR_PLANT, k)
+                for i in range(n):
+                    kq[stage, i] = S.dqs[i]
+                if stage < 3:
+                    c = h if stage == 1 else dt
+                    for i in range(n):
+                        S.qs[i] = q[i] + c * kq[stage, i]
+                        S.dqs[i] = dq[i] + c * kv[stage, i]
+        else:
+            st = deriv(P, Cm, ctl, T, ga, S, cc, cs, t, q, dq, x, kq[0], kv[0], kx[0], True)
+            if st != OK:
+                return _stop(S, st, k)
+            if _check(S, O, k, 3, S.tau_app):
+                return S.info[0]
+            if logged:
+                _log(P, Cm, ctl, ga, S, L, row, q, dq, x)
+            if k == O.n_steps:
+                break
+            for stage in range(1, 4):
+                c = h if stage < 3 else dt
+                for i in range(n):
+                    S.qs[i] = q[i] + c * kq[stage - 1, i]
+                    S.dqs[i] = dq[i] + c * kv[stage - 1, i]
+                for i in range(p):
+                    S.xs[i] = x[i] + c * kx[stage - 1, i]
+                g = gb if stage < 3 else ga
+                ts = (k + 0.5) * dt if stage < 3 else (k + 1) * dt
+                st = deriv(P, Cm, ctl, T, g, S, cc, cs, ts, S.qs, S.dqs, S.xs, kq[stage],
+                           kv[stage], kx[stage], False)
+                if st != OK:
+                    return _stop(S, st, k)
+            w = dt / 6.0
+            for i in range(p):
+                x[i] += w * (kx[0, i] + 2.0 * kx[1, i] + 2.0 * kx[2, i] + kx[3, i])
+        w = dt / 6.0
+        for i in range(n):
+            q[i] += w * (kq[0, i] + 2.0 * kq[1, i] + 2.0 * kq[2, i] + kq[3, i])
+            dq[i] += w * (kv[0, i] + 2.0 * kv[1, i] + 2.0 * kv[2, i] + kv[3, i])
+        for i in range(p):
+            S.x_log[i] = x[i]
+        if _check(S, O, k + 1, 0, q) or _check(S, O, k + 1, 1, dq) or _check(S, O, k + 1, 2, x):
+            return S.info[0]
+    return OK
+
+
+@inline_kernel
+def _stop(S, status, k):
+    S.info[0] = status
+    S.info[1] = k
+    return status
+
+
+@njit_nogil
+def rhs(P, Cm, ctl, T, g, S, cc, cs, t, y, ydot):
+    """The closed-loop right-hand side for an adaptive solver: ``y = (q, dq, x)``."""
+    n = S.q.shape[0]
+    q = y[:n]
+    dq = y[n:2 * n]
+    x = y[2 * n:]
+    st = deriv(P, Cm, ctl, T, g, S, cc, cs, t, q, dq, x, ydot[:n], ydot[n:2 * n], ydot[2 * n:],
+               False)
+    return st
+
+
+@njit_nogil
+def log_states(P, Cm, ctl, T, g, S, cc, cs, L, O, Y, times, n_rows):
+    """Log the states ``Y`` (rows ``(q, dq, x)``) at ``times`` (an adaptive solver's grid)."""
+    n = S.q.shape[0]
+    for r in range(n_rows):
+        y = Y[r]
+        q = y[:n]
+        dq = y[n:2 * n]
+        x = y[2 * n:]
+        st = deriv(P, Cm, ctl, T, g, S, cc, cs, times[r], q, dq, x, S.kq[0], S.kv[0], S.kx[0],
+                   True)
+        if st != OK:
+            S.info[0] = st
+            S.info[1] = r
+            return r
+        _log(P, Cm, ctl, g, S, L, r, q, dq, x)
+    return n_rows
