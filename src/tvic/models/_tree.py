@@ -103,7 +103,7 @@ def make_work(n: int) -> TreeWork:
 def _joint_error(source, name, expected, got):
     from .pinocchio_model import URDFError
 
-    return URDFError("urdf", expected, f"{source}: joint {name!r}: {got}")
+    return URDFError("urdf", expected, f"{source}: joint {name!r}: {got}", joint=name)
 
 
 def tree_from_pinocchio(model, source: str = "") -> TreeData:
@@ -137,6 +137,16 @@ def tree_from_pinocchio(model, source: str = "") -> TreeData:
         if not par < i - 1:
             raise _joint_error(source, name, "a parent joint before the joint", f"parent {par + 1}")
         k = i - 1
+        # depth-first order (every subtree a contiguous range of joints), which Pinocchio's
+        # own algorithms assume: the parent must be the previous joint or one of its ancestors
+        a = k - 1
+        while a >= 0 and a != par:
+            a = parent[a]
+        if a != par:
+            raise _joint_error(source, name, "joints in depth-first order (each subtree a "
+                               "contiguous range of joints, as Pinocchio's algorithms assume)",
+                               f"parent {model.names[par + 1]!r} is not on the path of the "
+                               f"previous joint {model.names[k]!r}")
         parent[k] = par
         jtype[k] = JOINT_KINDS[kind]
         jd = jm.createData()

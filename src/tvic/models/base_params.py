@@ -39,7 +39,7 @@ import numpy as np
 
 from .. import _validate as V
 from ..errors import NumericalError, ValidationError
-from .base import ManipulatorModel
+from .base import CompiledModel, ManipulatorModel
 
 __all__ = ["BaseParameters", "base_parameters", "BaseParameterModel"]
 
@@ -238,6 +238,7 @@ class BaseParameterModel(ManipulatorModel):
         self._dep = base.dependent
         self._anchor_b = self._anchor[self._idx] + self._beta @ self._anchor[self._dep]
         self._full_cache = {}
+        self._compiled = None
         self.name = name or f"{model.name}-base"
 
     def __reduce__(self):
@@ -323,6 +324,36 @@ class BaseParameterModel(ManipulatorModel):
 
     def _regressor(self, q, dq, w, a):
         return np.ascontiguousarray(self._full._regressor(q, dq, w, a)[:, self._idx])
+
+    def compiled(self) -> CompiledModel | None:
+        r"""The compiled dynamics in base parameters, or None when the full model has no
+        compiled kinematic tree (only :class:`~tvic.models.pinocchio_model.PinocchioModel`
+        has one).
+
+        ``regressor`` gives :math:`Y_b` (n, r), the base columns of the full regressor.
+        ``mass``, ``coriolis``, ``gravity`` and ``bias`` at a base vector :math:`\rho_b`
+        evaluate the full dynamics at :math:`P\rho_b` (:math:`\rho_b` at the base indices,
+        zeros elsewhere: ``to_full(rho_b)`` without anchor). That map is linear, and exact
+        for the dynamics: the dynamics are linear in :math:`\rho`, and
+        :math:`Y P\rho_b = Y_b\rho_b`, so :math:`M(q; P\rho_b) a + C w + N = Y_b\rho_b`
+        with no dependence on the accuracy of :math:`\beta`. (Pinocchio's path,
+        :meth:`_mass`, uses the anchored vector instead, because Pinocchio stores bodies as
+        mass, centre of mass and inertia; the two agree up to the fit residual of
+        :math:`\beta`.)
+        """
+        if self._compiled is None:
+            tree = getattr(self._full, "tree", None)
+            if tree is None:
+                return None
+            from . import _tree
+
+            data = _tree.with_base(tree, self._idx)
+            n = self.n_dof
+            from functools import partial
+
+            fns = _tree.tree_functions("base", data, _tree.make_work(n))
+            self._compiled = CompiledModel(fns, data, partial(_tree.make_work, n))
+        return self._compiled
 
 
 def _rebuild(full, base, rho, name):

@@ -65,7 +65,8 @@ import numpy as np
 from .. import _validate as V
 from ..errors import MissingDependencyError, ValidationError
 from . import _pinocchio_kernels as _k
-from .base import BoundDynamics, ManipulatorModel
+from . import _tree
+from .base import BoundDynamics, CompiledModel, ManipulatorModel
 
 __all__ = ["PinocchioModel", "URDFError", "SUPPORTED_JOINTS", "PARAMETER_FIELDS"]
 
@@ -89,15 +90,22 @@ _URDF_JOINT_TYPES = {
 
 _CACHE_SIZE = 8
 
+#: Axes of a frame Jacobian (:meth:`PinocchioModel.frame_jacobian`): True for the frame's own.
+_JACOBIAN_REFERENCES = {"local_world_aligned": False, "local": True}
+
 
 class URDFError(ValidationError):
     """A URDF that does not exist, does not parse, or describes a robot tvic cannot control.
 
     The message keeps the whole detail (file path, joint name and type) untruncated."""
 
-    def __init__(self, name: str, expected: str, got: object):
+    def __init__(self, name: str, expected: str, got: object, *, joint: str | None = None,
+                 link: str | None = None):
         super().__init__(name, expected, got)
         self.args = (f"{name}: expected {expected}, got {got}",)
+        #: the joint (and link) at fault, when the error is about one
+        self.joint = joint
+        self.link = link
 
 
 def _pin():
@@ -137,6 +145,8 @@ def _check_urdf_xml(xml: str, source: str, locked: set, continuous: str) -> str:
                         f"{source}: root element <{root.tag}>")
     joints = root.findall("joint")
     names = [j.get("name") for j in joints]
+    _check_tree_xml(root, joints, source)
+    _check_inertials_xml(root, joints, source)
     unknown = sorted(set(locked) - set(names))
     if unknown:
         raise URDFError("locked_joints", f"joint names of this URDF ({names})", unknown)
@@ -145,7 +155,7 @@ def _check_urdf_xml(xml: str, source: str, locked: set, continuous: str) -> str:
         name, jtype = j.get("name"), j.get("type")
         if jtype not in _URDF_JOINT_TYPES:
             raise URDFError("urdf", f"joint types in {sorted(_URDF_JOINT_TYPES)}",
-                            f"{source}: joint {name!r} has type {jtype!r}")
+                            f"{source}: joint {name!r} has type {jtype!r}", joint=name)
         if name in locked:
             continue
         why = _URDF_JOINT_TYPES[jtype]
@@ -164,17 +174,120 @@ def _check_urdf_xml(xml: str, source: str, locked: set, continuous: str) -> str:
                     "unbounded angle, or lock it)" if jtype == "continuous" else " (lock it)")
             raise URDFError(
                 "urdf", "revolute, prismatic or fixed joints (one coordinate per joint)",
-                f"{source}: joint {name!r} of type {jtype!r}: {why}{hint}")
+                f"{source}: joint {name!r} of type {jtype!r}: {why}{hint}", joint=name)
         if j.find("mimic") is not None:
             raise URDFError(
                 "urdf", "independent joints (mimic joints are not supported)",
                 f"{source}: joint {name!r} mimics {j.find('mimic').get('joint')!r}; "
-                "lock it with locked_joints=[...]")
+                "lock it with locked_joints=[...]", joint=name)
     if not any(j.get("type") in ("revolute", "prismatic", "continuous") and j.get("name") not in locked
                for j in joints):
         raise URDFError("urdf", "at least one revolute or prismatic joint that is not locked",
                         source)
     return ET.tostring(root, encoding="unicode") if changed else xml
+
+
+def _check_tree_xml(root, joints, source: str):
+    """A URDF must describe a tree: every link the child of at most one joint, one root
+    link, no joint between unknown links (a closed chain is refused, naming its joint)."""
+    links = [ln.get("name") for ln in root.findall("link")]
+    known = set(links)
+    child_of = {}
+    for j in joints:
+        name = j.get("name")
+        par = j.find("parent")
+        ch = j.find("child")
+        pl = par.get("link") if par is not None else None
+        cl = ch.get("link") if ch is not None else None
+        for role, ln in (("parent", pl), ("child", cl)):
+            if ln not in known:
+                raise URDFError("urdf", f"a {role} link defined in the URDF",
+                                f"{source}: joint {name!r} has {role} link {ln!r}", joint=name)
+        if cl in child_of:
+            raise URDFError(
+                "urdf", "a kinematic tree (each link the child of one joint; closed chains are "
+                "not supported)",
+                f"{source}: joint {name!r} closes a loop: link {cl!r} is already the child of "
+                f"joint {child_of[cl]!r}", joint=name, link=cl)
+        child_of[cl] = name
+    roots = [ln for ln in links if ln not in child_of]
+    if len(roots) != 1:
+        some = joints[0].get("name") if joints else None
+        raise URDFError("urdf", "a kinematic tree with one root link",
+                        f"{source}: root links {roots}" + (" (the joints form a closed chain)"
+                                                           if not roots else ""), joint=some)
+
+
+def _inertia_problem(mass: float, Ic) -> str | None:
+    """Why ``(mass [kg], inertia about the centre of mass [kg m^2] (3, 3))`` is not a
+    physical body, or None: the mass must be finite and >= 0, the inertia finite,
+    symmetric, positive semidefinite and its principal moments must satisfy the triangle
+    inequality ``I_a + I_b >= I_c`` (up to rounding, 1e-9 of the trace)."""
+    Ic = np.asarray(Ic, dtype=float)
+    if not math.isfinite(mass):
+        return f"mass {mass}"
+    if mass < 0.0:
+        return f"negative mass {mass}"
+    if not np.all(np.isfinite(Ic)):
+        return f"inertia {Ic.tolist()} (not finite)"
+    tr = float(np.trace(Ic))
+    tol = 1e-9 * max(abs(tr), np.abs(Ic).max(), 1e-300)
+    if np.abs(Ic - Ic.T).max() > tol:
+        return f"inertia {Ic.tolist()} (not symmetric)"
+    lam = np.linalg.eigvalsh(0.5 * (Ic + Ic.T))
+    if lam[0] < -tol:
+        return f"inertia with a negative principal moment {lam.tolist()}"
+    if lam[0] + lam[1] < lam[2] - tol:
+        return (f"inertia whose principal moments {lam.tolist()} violate the triangle "
+                "inequality I1 + I2 >= I3")
+    return None
+
+
+def _check_inertials_xml(root, joints, source: str):
+    """Every link's ``<inertial>`` must be a physical body (:func:`_inertia_problem`);
+    refused naming the link and the joint that carries it."""
+    parent_joint = {}
+    for j in joints:
+        ch = j.find("child")
+        if ch is not None:
+            parent_joint[ch.get("link")] = j.get("name")
+    for ln in root.findall("link"):
+        inert = ln.find("inertial")
+        if inert is None:
+            continue
+        lname = ln.get("name")
+        jname = parent_joint.get(lname)
+        where = f"{source}: link {lname!r}" + (f" (joint {jname!r})" if jname else " (root link)")
+        me, ie = inert.find("mass"), inert.find("inertia")
+        try:
+            mass = float(me.get("value")) if me is not None else 0.0
+            keys = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+            v = {k: float(ie.get(k, "0")) for k in keys} if ie is not None else dict.fromkeys(keys, 0.0)
+        except (TypeError, ValueError):
+            raise URDFError("urdf", "numeric mass and inertia values",
+                            f"{where}: <mass>/<inertia> not a number", joint=jname,
+                            link=lname) from None
+        Ic = np.array([[v["ixx"], v["ixy"], v["ixz"]], [v["ixy"], v["iyy"], v["iyz"]],
+                       [v["ixz"], v["iyz"], v["izz"]]])
+        why = _inertia_problem(mass, Ic)
+        if why is not None:
+            raise URDFError("urdf", "physical link inertias (finite mass >= 0, inertia positive "
+                            "semidefinite with the triangle inequality)", f"{where}: {why}",
+                            joint=jname, link=lname)
+
+
+def _check_body_inertias(model, source: str):
+    """The bodies of a Pinocchio model (links merged) must be physical (see
+    :func:`_inertia_problem`); refused naming the joint."""
+    for i in range(1, model.njoints):
+        Y = model.inertias[i]
+        why = _inertia_problem(float(Y.mass), np.array(Y.inertia))
+        if why is None and not np.all(np.isfinite(np.array(Y.lever))):
+            why = f"centre of mass {np.array(Y.lever).tolist()}"
+        if why is not None:
+            raise URDFError("pin_model", "physical body inertias",
+                            f"{source}: body of joint {model.names[i]!r}: {why}",
+                            joint=model.names[i])
 
 
 def _check_joints(model, source: str):
@@ -184,7 +297,8 @@ def _check_joints(model, source: str):
         if kind not in SUPPORTED_JOINTS or jm.nq != 1 or jm.nv != 1:
             raise URDFError(
                 "urdf", "revolute or prismatic 1-DOF joints only",
-                f"{source}: joint {model.names[i]!r} is {kind} (nq={jm.nq}, nv={jm.nv})")
+                f"{source}: joint {model.names[i]!r} is {kind} (nq={jm.nq}, nv={jm.nv})",
+                joint=model.names[i])
 
 
 # --------------------------------------------------------------------------- the model
@@ -217,8 +331,12 @@ class PinocchioModel(ManipulatorModel):
         _check_joints(pin_model, source or name)
         if pin_model.nq != pin_model.nv:
             raise URDFError("urdf", "one coordinate per joint", f"nq={pin_model.nq}, nv={pin_model.nv}")
+        _check_body_inertias(pin_model, source or name)
         self._pin = pin
         self._model = pin.Model(pin_model)
+        # the compiled description (checks every joint; refuses what it cannot represent)
+        self._tree = _tree.tree_from_pinocchio(self._model, source or name)
+        self._compiled = None
         self.name = str(name)
         self._source = str(source)
         nb = self._model.njoints - 1
@@ -548,22 +666,87 @@ class PinocchioModel(ManipulatorModel):
         x1, x2 = self._x1, self._x2  # Pinocchio copies its inputs: buffers can be reused
         _k.polarisation_args(dq, w, x1, x2)
         Y = jtr(self._m_reg, self._d_reg, q, x1, a)
-        _k.subtract_inplace(Y, jtr(self._m_reg0, self._d_reg0, q, x2, self._zero))
+        Y0 = jtr(self._m_reg0, self._d_reg0, q, x2, self._zero)
+        if Y.ndim == 1:  # Pinocchio returns a 1-DOF arm's (1, 10) regressor as a vector
+            Y, Y0 = Y.reshape(1, -1), Y0.reshape(1, -1)
+        _k.subtract_inplace(Y, Y0)
         return Y
 
     def torque_regressor(self, q, dq, ddq) -> np.ndarray:
         """Pinocchio's joint-torque regressor R(q, dq, ddq), ``R rho = M ddq + C dq + N``,
         shape (n_dof, n_params)."""
         q, dq, ddq = self._q("q", q), self._q("dq", dq), self._q("ddq", ddq)
-        return np.array(self._pin.computeJointTorqueRegressor(self._m_reg, self._d_reg, q, dq, ddq))
+        R = np.array(self._pin.computeJointTorqueRegressor(self._m_reg, self._d_reg, q, dq, ddq))
+        return R.reshape(self.n_dof, self.n_params)
 
     def regressor_three_call(self, q, dq, dqr, ddqr) -> np.ndarray:
         """The Slotine-Li regressor by SPEC section 1's three-call identity,
         ``1/4 [R(q, v+w, 2a) - R(q, v-w, -2a)] + R(q, 0, 0)`` (reference for the fast path)."""
         q, v, w, a = (self._q(n, x) for n, x in (("q", q), ("dq", dq), ("dqr", dqr), ("ddqr", ddqr)))
-        R = lambda x, b: np.array(self._pin.computeJointTorqueRegressor(self._m_reg, self._d_reg, q, x, b))
+        R = lambda x, b: np.array(self._pin.computeJointTorqueRegressor(
+            self._m_reg, self._d_reg, q, x, b)).reshape(self.n_dof, self.n_params)
         z = np.zeros(self.n_dof)
         return 0.25 * (R(v + w, 2 * a) - R(v - w, -2 * a)) + R(z, z)
+
+    # ----------------------------------------------------------------- compiled dynamics
+    @property
+    def tree(self) -> "_tree.TreeData":
+        """The compiled description of the kinematic tree (:mod:`tvic.models._tree`)."""
+        return self._tree
+
+    def compiled(self) -> CompiledModel:
+        """The compiled dynamics over the kinematic tree (:mod:`tvic.models._tree_kernels`):
+        ``fns`` (M, C, N, bias, regressor at a runtime ``rho``), ``data`` (the tree, shared,
+        read only) and ``make_work`` (a new scratch record per run and thread). Built once
+        per model (compiled or loaded from numba's disk cache once per process)."""
+        if self._compiled is None:
+            fns = _tree.tree_functions("full", self._tree, _tree.make_work(self.n_dof))
+            self._compiled = CompiledModel(fns, self._tree, partial(_tree.make_work, self.n_dof))
+        return self._compiled
+
+    def _frame_args(self, frame):
+        m = self._model
+        if not isinstance(frame, str) or not m.existFrame(frame):
+            raise ValidationError("frame", f"a frame of the model (e.g. {self.tool_frame!r})", frame)
+        fr = m.frames[m.getFrameId(frame)]
+        j = _frame_parent(fr) - 1
+        if j < 0:
+            raise ValidationError("frame", "a frame attached to a moving body", frame)
+        return (j, np.ascontiguousarray(fr.placement.rotation, dtype=float),
+                np.ascontiguousarray(fr.placement.translation, dtype=float))
+
+    def frame_pose(self, frame: str, q):
+        """``(R, p)``: world rotation (3, 3) and position (3,) [m] of ``frame`` at ``q``, by
+        the compiled kinematics (:func:`~tvic.models._tree_kernels.frame_pose`)."""
+        from . import _tree_kernels as tk
+
+        j, Rf, pf = self._frame_args(frame)
+        q = self._q("q", q)
+        R, p = np.empty((3, 3)), np.empty(3)
+        tk.frame_pose(self._tree, _tree.make_work(self.n_dof), q, j, Rf, pf, R, p)
+        return R, p
+
+    def frame_jacobian(self, frame: str, q, reference: str = "local_world_aligned") -> np.ndarray:
+        """Jacobian of ``frame`` at ``q``, shape (6, n_dof): rows the linear velocity of the
+        frame's origin [m/s] then the angular velocity [rad/s] per unit joint velocity,
+        Pinocchio's ordering, by the compiled kinematics.
+
+        Parameters
+        ----------
+        reference : {"local_world_aligned", "local"}
+            Axes of the velocities: the world's (Pinocchio's ``LOCAL_WORLD_ALIGNED``) or
+            the frame's own (``LOCAL``).
+        """
+        from . import _tree_kernels as tk
+
+        if reference not in _JACOBIAN_REFERENCES:
+            raise ValidationError("reference", f"one of {sorted(_JACOBIAN_REFERENCES)}", reference)
+        j, Rf, pf = self._frame_args(frame)
+        q = self._q("q", q)
+        J = np.empty((6, self.n_dof))
+        tk.frame_jacobian(self._tree, _tree.make_work(self.n_dof), q, j, Rf, pf,
+                          _JACOBIAN_REFERENCES[reference], J)
+        return J
 
     def frame_placement(self, frame: str, q=None):
         """``(R, p)``: rotation (3, 3) and position (3,) [m] of a frame in its parent joint's
