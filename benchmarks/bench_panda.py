@@ -20,10 +20,19 @@ Measures, on one state of the Panda study's task (gains from a nominal model 30 
    extrapolated to 10 s), checked against ``tvic.simulate``'s state at its end. Not tvic
    code.
 
+7. the compiled control step: the Panda's compiled tree kernels
+   (``PinocchioModel.compiled()``: M and C at the nominal rho, the Slotine-Li regressor) and
+   the same law kernels, called from one small numba function with buffers allocated once
+   (what the compiled engine does per RK4 stage); timed in batches of ``--batch`` steps
+   inside numba (median and 99th percentile of the per-step time of each batch), checked
+   against ``MRAC.__call__``'s torque and rho_hat'; beside it each compiled kernel and the
+   Pinocchio call it replaces, timed the same way from Python.
+
 Usage: python benchmarks/bench_panda.py [--calls N] [--horizon S] [--naive-horizon S]
+[--batch N]
 Second-last line: the simulation against the naive loop (ratio_vs_naive); last line:
-median_us=<N> p99_us=<N> sim10s_s=<N> for the library step (MRAC.__call__) and the library
-simulation.
+median_us=<N> p99_us=<N> sim10s_s=<N>: the compiled control step (7.) and the library
+simulation (5., today's Python engine).
 """
 from __future__ import annotations
 
@@ -31,6 +40,7 @@ import argparse
 import gc
 import time
 
+import numba as nb
 import numpy as np
 import pinocchio as pin
 
@@ -101,6 +111,92 @@ class LeanStep:
         return self.tau, self.rho_dot
 
 
+@nb.njit(cache=True, _nrt=False)
+def compiled_steps(k, fm, fc, fy, data, work, q, dq, qd, dqd, ddqd, K, rho_g, rho_hat, Ginv,
+                   gamma, lam_dot, adapt, force_comp, gdiag, Mg, Cg, Minv, wk, t1, t2, e, de,
+                   dqr, ddqr, s, Y, te, KD, tp, tau, rho_dot):
+    """``k`` MRAC control steps through the compiled model functions and the law kernels."""
+    ok = True
+    for _ in range(k):
+        fm[0](data, work, q, rho_g, Mg)
+        fc[0](data, work, q, dq, rho_g, Cg)
+        ok &= laws.mrac_reference(gamma, lam_dot, q, dq, qd, dqd, ddqd, Mg, Cg, Minv, wk, t1, t2,
+                                  e, de, dqr, ddqr, s)
+        fy[0](data, work, q, dq, dqr, ddqr, Y)
+        ok &= laws.mrac_output(gamma, adapt, force_comp, K, Mg, Cg, Y, rho_hat, s, te, Ginv, gdiag,
+                               KD, tp, tau, rho_dot)
+    return ok
+
+
+@nb.njit(cache=True, _nrt=False)
+def _loop_mass(k, f, d, w, q, rho, M):
+    for _ in range(k):
+        f[0](d, w, q, rho, M)
+
+
+@nb.njit(cache=True, _nrt=False)
+def _loop_coriolis(k, f, d, w, q, dq, rho, C):
+    for _ in range(k):
+        f[0](d, w, q, dq, rho, C)
+
+
+@nb.njit(cache=True, _nrt=False)
+def _loop_gravity(k, f, d, w, q, rho, N):
+    for _ in range(k):
+        f[0](d, w, q, rho, N)
+
+
+@nb.njit(cache=True, _nrt=False)
+def _loop_bias(k, f, d, w, q, dq, rho, h):
+    for _ in range(k):
+        f[0](d, w, q, dq, rho, h)
+
+
+@nb.njit(cache=True, _nrt=False)
+def _loop_regressor(k, f, d, w, q, dq, v, a, Y):
+    for _ in range(k):
+        f[0](d, w, q, dq, v, a, Y)
+
+
+def time_batches(run, batch, n_batches):
+    """Per-call time [us] of ``run(batch)`` (a compiled loop of ``batch`` calls): median and
+    99th percentile over ``n_batches`` batches."""
+    run(batch)
+    ts = np.empty(n_batches)
+    gc.disable()
+    try:
+        for i in range(n_batches):
+            t0 = time.perf_counter_ns()
+            run(batch)
+            ts[i] = (time.perf_counter_ns() - t0) / batch
+    finally:
+        gc.enable()
+    ts *= 1e-3
+    return float(np.median(ts)), float(np.percentile(ts, 99))
+
+
+class CompiledStep:
+    """The MRAC step of ``ctrl`` on the compiled tree of its model, buffers allocated once."""
+
+    def __init__(self, ctrl: MRAC):
+        m = ctrl.model
+        n, p = m.n_dof, m.n_params
+        self.cm = m.compiled()
+        self.work = self.cm.make_work()
+        self.c = ctrl
+        z = np.zeros
+        self.bufs = dict(Mg=z((n, n)), Cg=z((n, n)), Minv=z((n, n)), wk=z((n, 2 * n)), t1=z(n),
+                         t2=z(n), e=z(n), de=z(n), dqr=z(n), ddqr=z(n), s=z(n), Y=z((n, p)),
+                         te=z(n), KD=z((n, n)), tp=z(p), tau=z(n), rho_dot=z(p))
+
+    def run(self, k, q, dq, ref, rho_hat):
+        c, f, b = self.c, self.cm.fns, self.bufs
+        return compiled_steps(k, f.mass, f.coriolis, f.regressor, self.cm.data, self.work, q, dq,
+                              ref.qd, ref.dqd, ref.ddqd, ref.K, c.gain_rho, rho_hat, c._Ginv,
+                              c.gamma, c.include_lambda_dot, c.adapt, c.force_compensation,
+                              c._gdiag, *b.values())
+
+
 def naive_loop(panda, task, nominal, rho0, horizon, Ginv, dt=1e-3):
     """Textbook RK4 of the closed loop with the naive step at every stage, ``pin.aba`` for
     the plant and numpy state vectors (new arrays everywhere); returns the final state."""
@@ -152,6 +248,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--calls", type=int, default=20000)
     ap.add_argument("--horizon", type=float, default=10.0)
+    ap.add_argument("--batch", type=int, default=2000,
+                    help="compiled steps per timed batch (section 7)")
     ap.add_argument("--naive-horizon", type=float, default=1.0,
                     help="horizon of the naive loop [s], extrapolated to 10 s")
     args = ap.parse_args(argv)
@@ -238,6 +336,49 @@ def main(argv=None):
     print(f"naive numpy reference step       median {nmed:7.2f} us   p99 {np99:7.2f} us   "
           f"(library is {nmed / med:.2f}x faster, lean {nmed / lmed:.2f}x)")
 
+    # 7. the compiled control step (tree kernels + law kernels in one compiled call)
+    cstep = CompiledStep(ctrl)
+    assert cstep.run(1, q, dq, ref, rho_hat)
+    b = cstep.bufs
+    scale_tau = 1e-10 * (1 + np.abs(out.tau).max())
+    np.testing.assert_allclose(b["tau"], out.tau, rtol=0, atol=scale_tau)
+    np.testing.assert_allclose(b["rho_dot"], out.dstate, rtol=0,
+                               atol=1e-10 * (1 + np.abs(out.dstate).max()))
+    n_batches = max(50, args.calls // 200)
+    cmed, cp99 = time_batches(lambda k: cstep.run(k, q, dq, ref, rho_hat), args.batch, n_batches)
+    # calling a compiled loop from Python costs ~0.2 ms here (boxing the function arguments):
+    # measured with 0 steps, it is spread over the batch and included in the figures
+    call0 = time_batches(lambda k: cstep.run(0 * k, q, dq, ref, rho_hat), 1, 20)[0]
+    print(f"compiled control step (tree kernels M, C at nominal rho, regressor + law kernels, one "
+          f"compiled call) median {cmed:7.2f} us   p99 {cp99:7.2f} us   (batches of {args.batch}, "
+          f"including {call0 / args.batch:.2f} us per step of the Python call of the batch; "
+          f"same torque and rho_hat' as MRAC.__call__, checked; {med / cmed:.1f}x faster than "
+          f"MRAC.__call__, {nmed / cmed:.1f}x than the naive numpy step)")
+    cm, w = cstep.cm, cstep.work
+    fns, dat = cm.fns, cm.data
+    Mb, Cb, Nb, hb, Yb = np.zeros((n, n)), np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros((n, 70))
+    dqr, ddqr = b["dqr"].copy(), b["ddqr"].copy()
+    kern = {
+        "M (CRBA)": (lambda k: _loop_mass(k, fns.mass, dat, w, q, nominal, Mb),
+                     costs["pin.crba (gain model)"], "pin.crba"),
+        "C (Christoffel)": (lambda k: _loop_coriolis(k, fns.coriolis, dat, w, q, dq, nominal, Cb),
+                            costs["pin.computeCoriolisMatrix"], "pin.computeCoriolisMatrix"),
+        "N (gravity)": (lambda k: _loop_gravity(k, fns.gravity, dat, w, q, nominal, Nb),
+                        timeit(lambda: pin.computeGeneralizedGravity(mg, dg, q), 5000)[0],
+                        "pin.computeGeneralizedGravity"),
+        "bias C dq + N": (lambda k: _loop_bias(k, fns.bias, dat, w, q, dq, nominal, hb),
+                          timeit(lambda: pin.nonLinearEffects(mg, dg, q, dq), 5000)[0],
+                          "pin.nonLinearEffects"),
+        "Y (Slotine-Li regressor)": (lambda k: _loop_regressor(k, fns.regressor, dat, w, q, dq, dqr,
+                                                               ddqr, Yb),
+                                     costs["pin.computeJointTorqueRegressor x2"],
+                                     "pin.computeJointTorqueRegressor x2"),
+    }
+    print("  compiled kernel (in a compiled loop)      vs the Pinocchio call it replaces (from Python)")
+    for name, (run_k, pin_us, pin_name) in kern.items():
+        kmed, _ = time_batches(run_k, args.batch, 30)
+        print(f"  {name:26s} median {kmed:6.2f} us   {pin_name:36s} {pin_us:6.2f} us")
+
     # 5. simulation (a short run first: numba compiles the engine's kernels once)
     q0, dq0 = task.reference(0.0).qd, task.reference(0.0).dqd
     run = lambda T: simulate(panda, ctrl, task, horizon=T, dt=1e-3, q0=q0, dq0=dq0, rho0=nominal,
@@ -267,7 +408,7 @@ def main(argv=None):
           f"(same state at {T:g} s as tvic.simulate, checked)")
     print(f"simulation: tvic {sim * scale:.2f} s vs naive {n10:.1f} s per 10 s "
           f"(ratio_vs_naive={n10 / (sim * scale):.1f})")
-    print(f"median_us={med:.1f} p99_us={p99:.1f} sim10s_s={sim * scale:.2f}")
+    print(f"median_us={cmed:.1f} p99_us={cp99:.1f} sim10s_s={sim * scale:.2f}")
 
 
 if __name__ == "__main__":
