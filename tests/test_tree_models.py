@@ -171,3 +171,40 @@ def test_payload_schedule_is_a_time_varying_rho(panda, base_models):
         assert _rel(cb.N(q, bsched(t)), N_ref) <= tol
     # the loaded arm is heavier: the schedule changes the dynamics
     assert _rel(c.M(q, sched(1.0)), c.M(q, sched(0.2))) > 1e-3
+
+
+def test_base_forward_dynamics_is_pinocchios_aba(base_models):
+    from tvic.models import _tree_kernels as tk
+
+    bm = base_models["panda"]
+    full = bm.full_model
+    cm = bm.compiled()
+    w = cm.make_work()
+    m = full._model
+    d = m.createData()
+    rng = np.random.default_rng(9)
+    tol = max(1e3 * bm.base.residual, 1e-10)  # a solve with M: cond(M) times the kernels' error
+    for _ in range(3):
+        q, v, _, _ = bm.random_state(rng)
+        tau = rng.standard_normal(bm.n_dof)
+        ddq = np.zeros(bm.n_dof)
+        assert tk.forward_dynamics_base(cm.data, w, q, v, tau, bm.parameters(), ddq)
+        assert _rel(ddq, pin.aba(m, d, q, v, tau)) <= tol
+
+
+def test_cholesky_solve_into():
+    from tvic._nb import cholesky_solve_into
+
+    rng = np.random.default_rng(0)
+    for n in (1, 2, 7):
+        A = rng.standard_normal((n, n))
+        A = A @ A.T + n * np.eye(n)
+        b = rng.standard_normal(n)
+        x, L = np.zeros(n), np.zeros((n, n))
+        assert cholesky_solve_into(A, b, x, L)
+        np.testing.assert_allclose(A @ x, b, rtol=0, atol=1e-12 * np.abs(b).max() * n)
+        np.testing.assert_allclose(np.tril(L) @ np.tril(L).T, A, rtol=0, atol=1e-12 * np.abs(A).max())
+    # not positive definite: refused, no NaN solve
+    assert not cholesky_solve_into(np.array([[1.0, 2.0], [2.0, 1.0]]), np.ones(2), np.zeros(2),
+                                   np.zeros((2, 2)))
+    assert not cholesky_solve_into(np.array([[np.nan]]), np.ones(1), np.zeros(1), np.zeros((1, 1)))

@@ -144,6 +144,38 @@ def inv_into(A, out, work):
 
 
 @kernel
+def cholesky_solve_into(A, b, x, L):
+    """Solve ``A x = b`` for symmetric positive definite ``A`` (n, n) by Cholesky
+    ``A = L L^T`` (``L`` (n, n) scratch), never forming an inverse. False when ``A`` is not
+    numerically positive definite (``x`` is then not valid)."""
+    n = A.shape[0]
+    for j in range(n):
+        s = A[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0:
+            return False
+        ljj = np.sqrt(s)
+        L[j, j] = ljj
+        for i in range(j + 1, n):
+            s = A[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            L[i, j] = s / ljj
+    for i in range(n):
+        s = b[i]
+        for k in range(i):
+            s -= L[i, k] * x[k]
+        x[i] = s / L[i, i]
+    for i in range(n - 1, -1, -1):
+        s = x[i]
+        for k in range(i + 1, n):
+            s -= L[k, i] * x[k]
+        x[i] = s / L[i, i]
+    return True
+
+
+@kernel
 def matvec_into(A, x, out):
     """``out = A @ x`` for C-contiguous ``A`` (m, n)."""
     m, n = A.shape

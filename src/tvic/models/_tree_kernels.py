@@ -51,7 +51,7 @@ Algorithms (all in the world frame, no allocation):
 """
 import numpy as np
 
-from .._nb import kernel
+from .._nb import cholesky_solve_into, kernel
 
 # --------------------------------------------------------------------------- kinematics
 
@@ -695,38 +695,6 @@ def frame_jacobian(d, w, q, joint, Rf, pf, local, J):
 
 
 @kernel
-def cholesky_solve(A, b, x, L):
-    """Solve ``A x = b`` for symmetric positive definite ``A`` (n, n) by Cholesky
-    ``A = L L^T`` (``L`` (n, n) scratch), never forming an inverse. False when ``A`` is not
-    numerically positive definite (``x`` is then not valid)."""
-    n = A.shape[0]
-    for j in range(n):
-        s = A[j, j]
-        for k in range(j):
-            s -= L[j, k] * L[j, k]
-        if not s > 0.0:
-            return False
-        ljj = np.sqrt(s)
-        L[j, j] = ljj
-        for i in range(j + 1, n):
-            s = A[i, j]
-            for k in range(j):
-                s -= L[i, k] * L[j, k]
-            L[i, j] = s / ljj
-    for i in range(n):
-        s = b[i]
-        for k in range(i):
-            s -= L[i, k] * x[k]
-        x[i] = s / L[i, i]
-    for i in range(n - 1, -1, -1):
-        s = x[i]
-        for k in range(i + 1, n):
-            s -= L[k, i] * x[k]
-        x[i] = s / L[i, i]
-    return True
-
-
-@kernel
 def forward_dynamics(d, w, q, dq, tau, rho, ddq):
     """``ddq = M^{-1} (tau - C dq - N)`` by CRBA, RNEA bias and a Cholesky solve. False when
     M is not positive definite (``ddq`` then not valid)."""
@@ -738,7 +706,7 @@ def forward_dynamics(d, w, q, dq, tau, rho, ddq):
     _rnea_core(d, w, dq, dq, False, w.h)
     for i in range(n):
         w.h[i] = tau[i] - w.h[i]
-    return cholesky_solve(w.M, w.h, ddq, w.Lc)
+    return cholesky_solve_into(w.M, w.h, ddq, w.Lc)
 
 
 @kernel
@@ -786,6 +754,13 @@ def scatter_base(d, rho_b, rho):
         rho[c] = 0.0
     for c in range(rho_b.shape[0]):
         rho[d.base[c]] = rho_b[c]
+
+
+@kernel
+def forward_dynamics_base(d, w, q, dq, tau, rho_b, ddq):
+    """:func:`forward_dynamics` at a base-parameter vector (``d`` a base record)."""
+    scatter_base(d, rho_b, w.rho)
+    return forward_dynamics(d, w, q, dq, tau, w.rho, ddq)
 
 
 def cmb_mass(d, w, q, rho, M):
