@@ -274,7 +274,9 @@ def payload_schedule(model: ManipulatorModel, mass: float, t_on: float, t_off: f
 
     Returns a :class:`~tvic.profiles.Piecewise` profile of shape (n_params,) for
     ``simulate(..., plant_params=...)`` (the Python engine evaluates the plant at the
-    current parameters; the logged ``V`` uses them too). The jump at ``t_on`` is a declared
+    current parameters; the logged ``V`` uses them too). For the compiled engine it is a
+    time-varying ``rho``: the model's compiled functions (``model.compiled()``) take the
+    parameters at every call, so the engine passes ``rho(t)``. The jump at ``t_on`` is a declared
     breakpoint of the profile.
     """
     from ..profiles import Constant, Piecewise

@@ -51,6 +51,15 @@ both arguments well conditioned.
 
 Workspaces (Pinocchio ``Data``) are owned by the model and reused: a model is not safe to
 share between threads (processes are fine; it pickles).
+
+Compiled dynamics. The methods above are Pinocchio's (the reference path). Every model also
+builds, at construction, the compiled description of its kinematic tree
+(:mod:`tvic.models._tree`; a joint it cannot represent is refused there, named) and
+:meth:`PinocchioModel.compiled` returns numba kernels over it
+(:mod:`tvic.models._tree_kernels`: M, C, N, bias and the Slotine-Li regressor at a runtime
+:math:`\rho`, with forward dynamics and frame kinematics beside them), which the compiled
+engine runs, one scratch record per run and thread. :meth:`frame_pose` and
+:meth:`frame_jacobian` use them from Python.
 """
 from __future__ import annotations
 
