@@ -85,12 +85,6 @@ class Compiled:
         return out
 
 
-def _pin_at(model, rho):
-    """Pinocchio (Model, Data) at rho, or None when rho needs the linearity route."""
-    m, d, off = model._workspace(np.asarray(rho, dtype=float))
-    return (m, d) if off is None else None
-
-
 def _check_against_pinocchio(model, rng, n_states=4):
     c = Compiled(model)
     n = model.n_dof
@@ -131,11 +125,10 @@ def _check_against_pinocchio(model, rng, n_states=4):
 @pytest.mark.parametrize("name", ["panda", "ur5", "planar2r", "planar2r-vertical"])
 def test_kernels_equal_pinocchio_on_the_robots(robots, name):
     worst = _check_against_pinocchio(robots[name], np.random.default_rng(11), n_states=6)
-    bad = {k: v for k, v in worst.items() if not v <= TOL}
     # forward dynamics solves with M: its error is the others' times cond(M)
     fd = worst.pop("fd")
-    assert fd <= 1e-10, worst
-    assert not {k: v for k, v in bad.items() if k != "fd"}, worst
+    assert fd <= 1e-10, fd
+    assert all(v <= TOL for v in worst.values()), {k: v for k, v in worst.items() if v > TOL}
 
 
 def _identities(model, rng, n_states=4):

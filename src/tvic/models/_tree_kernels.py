@@ -288,7 +288,6 @@ def composite(d, I, Ic):
 @kernel
 def mass_matrix(d, w, q, rho, M):
     """M(q; rho) by the composite rigid-body algorithm, written into ``M`` (n, n)."""
-    n = q.shape[0]
     kinematics(d, w, q)
     world_inertias(d, w, rho, w.I)
     composite(d, w.I, w.Ic)
@@ -343,7 +342,6 @@ def _gravity_from_composites(d, w, N):
 @kernel
 def coriolis_matrix(d, w, q, dq, rho, C):
     """The Christoffel-consistent C(q, dq; rho) (module docstring), written into ``C``."""
-    n = q.shape[0]
     kinematics(d, w, q)
     world_inertias(d, w, rho, w.I)
     composite(d, w.I, w.Ic)
