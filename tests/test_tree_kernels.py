@@ -320,3 +320,39 @@ def test_compiled_is_cached_and_not_pickled(robots):
 def test_models_sharing_a_structure_share_the_functions(robots):
     panda = robots["panda"]
     assert panda.with_parameters(1.1 * panda.parameters()).compiled().fns is panda.compiled().fns
+
+
+def test_two_threads_share_the_compiled_model(robots):
+    """The constant parts (functions, tree) are shared; each thread has its own work record.
+    Two threads running a GIL-free compiled loop over different states get exactly the
+    single-thread results."""
+    import threading
+
+    import numba as nb
+
+    @nb.njit(nogil=True)
+    def masses(f, d, w, Q, rho, out):
+        for i in range(Q.shape[0]):
+            f[0](d, w, Q[i], rho, out[i])
+
+    panda = robots["panda"]
+    cm = panda.compiled()
+    rho = panda.parameters()
+    rng = np.random.default_rng(8)
+    Qs = [np.ascontiguousarray(rng.uniform(-2, 2, (400, 7))) for _ in range(2)]
+    ref = []
+    for Q in Qs:
+        out = np.zeros((len(Q), 7, 7))
+        masses(cm.fns.mass, cm.data, cm.make_work(), Q, rho, out)
+        ref.append(out)
+    outs = [np.zeros((len(Q), 7, 7)) for Q in Qs]
+    threads = [threading.Thread(target=masses, args=(cm.fns.mass, cm.data, cm.make_work(), Q, rho, o))
+               for Q, o in zip(Qs, outs)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    for o, r in zip(outs, ref):
+        np.testing.assert_array_equal(o, r)
+    # and they are Pinocchio's
+    assert _rel(ref[0][17], panda._mass(Qs[0][17], rho)) <= TOL
