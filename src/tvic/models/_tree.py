@@ -74,10 +74,9 @@ class TreeWork(NamedTuple):
     Fb: np.ndarray   # (n, 6) body forces
     I: np.ndarray    # (n, 10) world inertias
     Ic: np.ndarray   # (n, 10) composite inertias
-    B: np.ndarray    # (n, 6, 6) Coriolis body matrices, then composites
+    Id: np.ndarray   # (n, 10) inertia rates I', then composites
+    Hm: np.ndarray   # (n, 6) momenta I v, then composites
     F: np.ndarray    # (3, 6)
-    T6: np.ndarray   # (6, 6)
-    Q6: np.ndarray   # (6, 6)
     Lm: np.ndarray   # (5, 6) local motions
     G: np.ndarray    # (6, 10)
     H: np.ndarray    # (6, 10)
@@ -96,7 +95,7 @@ def make_work(n: int) -> TreeWork:
     p = 10 * n
     return TreeWork(z((n, 3, 3)), z((n, 3)), z((n, 3, 3)), z((n, 3)), z((n, 6)), z((n, 6)),
                     z((n, 6)), z((n, 6)), z((n, 6)), z((n, 6)), z((n, 10)), z((n, 10)),
-                    z((n, 6, 6)), z((3, 6)), z((6, 6)), z((6, 6)), z((5, 6)), z((6, 10)),
+                    z((n, 10)), z((n, 6)), z((3, 6)), z((5, 6)), z((6, 10)),
                     z((6, 10)), z((3, 3)), z(3), z((n, n)), z(n), z((n, n)), z(p), z((n, p)))
 
 

@@ -34,8 +34,15 @@ Algorithms (all in the world frame, no allocation):
   ``computeCoriolisMatrix``): :math:`C = \sum_k J_k^T (I_k \dot J_k + B_k J_k)` with
   :math:`\dot S_j = v_j \times S_j` and
   :math:`B_k = \tfrac12[(v_k\times^*) I_k - I_k (v_k\times) + (I_k v_k)\bar\times^*]`,
-  :math:`(f\bar\times^*) m = m \times^* f`; with composites :math:`B^c`, for
-  :math:`j\preceq i`: :math:`C_{ji} = S_j^T(I^c_i\dot S_i + B^c_i S_i)` and
+  :math:`(f\bar\times^*) m = m \times^* f`. The first part is half the inertia's rate
+  :math:`\dot I_k`, itself a spatial inertia :math:`(0, \dot h, \dot I_O)` with
+  :math:`\dot h = m u + \omega\times h` and
+  :math:`\dot I_O = 2(h\cdot u)\mathbb 1 - u h^T - h u^T + [\omega]_\times I_O - I_O[\omega]_\times`;
+  the second is linear in the momentum :math:`I_k v_k`. So the subtree sums are 10 + 6
+  numbers per body, no 6x6 matrix: with :math:`\dot I^c_i`, :math:`\mathcal h^c_i` the
+  composites, :math:`B^c_i S = \tfrac12 \dot I^c_i S + \tfrac12 S\times^*\mathcal h^c_i`,
+  :math:`B^{cT}_i S = \tfrac12 \dot I^c_i S - \tfrac12 S\times^*\mathcal h^c_i`, and for
+  :math:`j\preceq i`: :math:`C_{ji} = S_j^T(I^c_i\dot S_i + B^c_i S_i)`,
   :math:`C_{ij} = \dot S_j^T I^c_i S_i + S_j^T B^{cT}_i S_i`;
 - RNEA: :math:`a_k = a_{\lambda} + \dot S_k \dot q_k + S_k\ddot q_k`, :math:`a_{base} = (0, -g)`,
   :math:`f_k = I_k a_k + v_k\times^* I_k v_k`, :math:`\tau_i = S_i^T\sum_{k\succeq i} f_k`;
@@ -351,111 +358,75 @@ def coriolis_matrix(d, w, q, dq, rho, C):
 @kernel
 def _coriolis_from_composites(d, w, dq, C):
     n = dq.shape[0]
-    S, V, Sd, I, B, F, T = w.S, w.V, w.Sd, w.I, w.B, w.F, w.T6
+    S, V, Sd, I, Id, Hm, F = w.S, w.V, w.Sd, w.I, w.Id, w.Hm, w.F
     velocities(d, S, dq, V)
     for k in range(n):
         _mcross_into(V, k, S, k, Sd, k)
-        # B_k = 1/2 [ (v x*) I - I (v x) + (I v) bar-x* ] with I the 6x6 spatial inertia
+        # momentum I_k v_k and the inertia's rate I_k' = (v x*) I_k - I_k (v x), itself a
+        # spatial inertia (0, h', I_O'): h' = m u + w x h,
+        # I_O' = 2 (h.u) 1 - u h^T - h u^T + [w]x I_O - I_O [w]x
+        _iapply(I, k, V, k, Hm, k)
         m = I[k, 0]
         h0 = I[k, 1]
         h1 = I[k, 2]
         h2 = I[k, 3]
-        # the 6x6 spatial inertia in T (rows: angular then linear)
-        T[0, 0] = I[k, 4]
-        T[0, 1] = I[k, 5]
-        T[0, 2] = I[k, 7]
-        T[1, 0] = I[k, 5]
-        T[1, 1] = I[k, 6]
-        T[1, 2] = I[k, 8]
-        T[2, 0] = I[k, 7]
-        T[2, 1] = I[k, 8]
-        T[2, 2] = I[k, 9]
-        T[0, 3] = 0.0
-        T[0, 4] = -h2
-        T[0, 5] = h1
-        T[1, 3] = h2
-        T[1, 4] = 0.0
-        T[1, 5] = -h0
-        T[2, 3] = -h1
-        T[2, 4] = h0
-        T[2, 5] = 0.0
-        for i in range(3):
-            for j in range(3):
-                T[3 + i, j] = T[j, 3 + i]
-                T[3 + i, 3 + j] = m if i == j else 0.0
         w0 = V[k, 0]
         w1 = V[k, 1]
         w2 = V[k, 2]
         u0 = V[k, 3]
         u1 = V[k, 4]
         u2 = V[k, 5]
-        # Q = T (v x) (row r of T times [[w x, 0], [u x, w x]]: r^T [a]x = r x a)
-        Q = w.Q6
-        for r in range(6):
-            x0 = T[r, 0]
-            x1 = T[r, 1]
-            x2 = T[r, 2]
-            y0 = T[r, 3]
-            y1 = T[r, 4]
-            y2 = T[r, 5]
-            Q[r, 0] = (x1 * w2 - x2 * w1) + (y1 * u2 - y2 * u1)
-            Q[r, 1] = (x2 * w0 - x0 * w2) + (y2 * u0 - y0 * u2)
-            Q[r, 2] = (x0 * w1 - x1 * w0) + (y0 * u1 - y1 * u0)
-            Q[r, 3] = y1 * w2 - y2 * w1
-            Q[r, 4] = y2 * w0 - y0 * w2
-            Q[r, 5] = y0 * w1 - y1 * w0
-        # (v x*) T = -(v x)^T T = -(T (v x))^T = -Q^T
-        _iapply(I, k, V, k, F, 0)  # I v = (n, f)
-        n0 = F[0, 0]
-        n1 = F[0, 1]
-        n2 = F[0, 2]
-        f0 = F[0, 3]
-        f1 = F[0, 4]
-        f2 = F[0, 5]
-        for r in range(6):
-            for c in range(6):
-                B[k, r, c] = -0.5 * (Q[c, r] + Q[r, c])
-        # (I v) bar-x*: m -> m x* (n, f) = (-[n]x w_m - [f]x u_m, -[f]x w_m)
-        B[k, 0, 1] += 0.5 * n2
-        B[k, 0, 2] -= 0.5 * n1
-        B[k, 1, 0] -= 0.5 * n2
-        B[k, 1, 2] += 0.5 * n0
-        B[k, 2, 0] += 0.5 * n1
-        B[k, 2, 1] -= 0.5 * n0
-        B[k, 0, 4] += 0.5 * f2
-        B[k, 0, 5] -= 0.5 * f1
-        B[k, 1, 3] -= 0.5 * f2
-        B[k, 1, 5] += 0.5 * f0
-        B[k, 2, 3] += 0.5 * f1
-        B[k, 2, 4] -= 0.5 * f0
-        B[k, 3, 1] += 0.5 * f2
-        B[k, 3, 2] -= 0.5 * f1
-        B[k, 4, 0] -= 0.5 * f2
-        B[k, 4, 2] += 0.5 * f0
-        B[k, 5, 0] += 0.5 * f1
-        B[k, 5, 1] -= 0.5 * f0
+        Ixx = I[k, 4]
+        Ixy = I[k, 5]
+        Iyy = I[k, 6]
+        Ixz = I[k, 7]
+        Iyz = I[k, 8]
+        Izz = I[k, 9]
+        # A = [w]x I (rows: -w2 I_1 + w1 I_2, w2 I_0 - w0 I_2, -w1 I_0 + w0 I_1)
+        a00 = -w2 * Ixy + w1 * Ixz
+        a01 = -w2 * Iyy + w1 * Iyz
+        a02 = -w2 * Iyz + w1 * Izz
+        a10 = w2 * Ixx - w0 * Ixz
+        a11 = w2 * Ixy - w0 * Iyz
+        a12 = w2 * Ixz - w0 * Izz
+        a20 = -w1 * Ixx + w0 * Ixy
+        a21 = -w1 * Ixy + w0 * Iyy
+        a22 = -w1 * Ixz + w0 * Iyz
+        hu2 = 2.0 * (h0 * u0 + h1 * u1 + h2 * u2)
+        Id[k, 0] = 0.0
+        Id[k, 1] = m * u0 + w1 * h2 - w2 * h1
+        Id[k, 2] = m * u1 + w2 * h0 - w0 * h2
+        Id[k, 3] = m * u2 + w0 * h1 - w1 * h0
+        Id[k, 4] = hu2 - 2.0 * u0 * h0 + 2.0 * a00
+        Id[k, 5] = -(u0 * h1 + h0 * u1) + a01 + a10
+        Id[k, 6] = hu2 - 2.0 * u1 * h1 + 2.0 * a11
+        Id[k, 7] = -(u0 * h2 + h0 * u2) + a02 + a20
+        Id[k, 8] = -(u1 * h2 + h1 * u2) + a12 + a21
+        Id[k, 9] = hu2 - 2.0 * u2 * h2 + 2.0 * a22
+    # composites over the subtrees: Ic' and the momentum
     for k in range(n - 1, -1, -1):
         par = d.parent[k]
         if par >= 0:
+            for c in range(10):
+                Id[par, c] += Id[k, c]
             for r in range(6):
-                for c in range(6):
-                    B[par, r, c] += B[k, r, c]
+                Hm[par, r] += Hm[k, r]
     for i in range(n):
         for j in range(n):
             C[i, j] = 0.0
     Ic = w.Ic
     for i in range(n):
-        # F[0] = Ic_i Sd_i + Bc_i S_i; F[1] = Ic_i S_i; F[2] = Bc_i^T S_i
+        # B^c_i = 1/2 Ic_i' + 1/2 (hc_i) bar-x*, so B^c_i S_i = 1/2 Ic_i' S_i + 1/2 S_i x* hc_i
+        # and B^cT_i S_i = 1/2 Ic_i' S_i - 1/2 S_i x* hc_i.
+        # F[0] = Ic_i Sd_i + B^c_i S_i; F[1] = Ic_i S_i; F[2] = B^cT_i S_i
         _iapply(Ic, i, Sd, i, F, 0)
         _iapply(Ic, i, S, i, F, 1)
+        _iapply(Id, i, S, i, F, 2)
         for r in range(6):
-            a = 0.0
-            b = 0.0
-            for c in range(6):
-                a += B[i, r, c] * S[i, c]
-                b += B[i, c, r] * S[i, c]
-            F[0, r] += a
-            F[2, r] = b
+            F[2, r] *= 0.5
+            F[0, r] += F[2, r]
+        _fcross_add(S, i, Hm, i, 0.5, F, 0)
+        _fcross_add(S, i, Hm, i, -0.5, F, 2)
         j = i
         while j >= 0:
             C[j, i] = _dot6(S, j, F, 0)
