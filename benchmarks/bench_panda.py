@@ -23,10 +23,11 @@ Measures, on one state of the Panda study's task (gains from a nominal model 30 
 7. the compiled control step: the Panda's compiled tree kernels
    (``PinocchioModel.compiled()``: M and C at the nominal rho, the Slotine-Li regressor) and
    the same law kernels, called from one small numba function with buffers allocated once
-   (what the compiled engine does per RK4 stage); timed in batches of ``--batch`` steps
-   inside numba (median and 99th percentile of the per-step time of each batch), checked
-   against ``MRAC.__call__``'s torque and rho_hat'; beside it each compiled kernel and the
-   Pinocchio call it replaces, timed the same way from Python.
+   (what the compiled engine does per RK4 stage); timed inside the compiled loop in
+   batches of ``--batch`` steps (median and 99th percentile of the per-step time of each
+   batch; the clock is read through numba's object mode), checked against
+   ``MRAC.__call__``'s torque and rho_hat'; beside it the compiled M, C and regressor,
+   timed the same way, and the Pinocchio calls they replace, timed from Python.
 
 Usage: python benchmarks/bench_panda.py [--calls N] [--horizon S] [--naive-horizon S]
 [--batch N]
@@ -112,9 +113,9 @@ class LeanStep:
 
 
 @nb.njit(cache=True, _nrt=False)
-def compiled_steps(k, fm, fc, fy, data, work, q, dq, qd, dqd, ddqd, K, rho_g, rho_hat, Ginv,
-                   gamma, lam_dot, adapt, force_comp, gdiag, Mg, Cg, Minv, wk, t1, t2, e, de,
-                   dqr, ddqr, s, Y, te, KD, tp, tau, rho_dot):
+def _steps(k, fm, fc, fy, data, work, q, dq, qd, dqd, ddqd, K, rho_g, rho_hat, Ginv,
+           gamma, lam_dot, adapt, force_comp, gdiag, Mg, Cg, Minv, wk, t1, t2, e, de,
+           dqr, ddqr, s, Y, te, KD, tp, tau, rho_dot):
     """``k`` MRAC control steps through the compiled model functions and the law kernels."""
     ok = True
     for _ in range(k):
@@ -128,51 +129,54 @@ def compiled_steps(k, fm, fc, fy, data, work, q, dq, qd, dqd, ddqd, K, rho_g, rh
     return ok
 
 
-@nb.njit(cache=True, _nrt=False)
-def _loop_mass(k, f, d, w, q, rho, M):
-    for _ in range(k):
-        f[0](d, w, q, rho, M)
+@nb.njit(cache=True)
+def _clock():
+    with nb.objmode(t="int64"):
+        t = time.perf_counter_ns()
+    return t
 
 
-@nb.njit(cache=True, _nrt=False)
-def _loop_coriolis(k, f, d, w, q, dq, rho, C):
-    for _ in range(k):
-        f[0](d, w, q, dq, rho, C)
+@nb.njit(cache=True)
+def timed_steps(out, batch, *args):
+    """Per-step time [ns] of ``out.size`` batches of ``batch`` compiled steps, timed inside
+    the compiled loop (the clock is read through numba's object mode, about 0.5 us a pair,
+    spread over the batch and included)."""
+    for b in range(out.shape[0]):
+        t0 = _clock()
+        _steps(batch, *args)
+        out[b] = (_clock() - t0) / max(batch, 1)
 
 
-@nb.njit(cache=True, _nrt=False)
-def _loop_gravity(k, f, d, w, q, rho, N):
-    for _ in range(k):
-        f[0](d, w, q, rho, N)
+@nb.njit(cache=True)
+def timed_mass(out, batch, f, d, w, q, rho, M):
+    for b in range(out.shape[0]):
+        t0 = _clock()
+        for _ in range(batch):
+            f[0](d, w, q, rho, M)
+        out[b] = (_clock() - t0) / max(batch, 1)
 
 
-@nb.njit(cache=True, _nrt=False)
-def _loop_bias(k, f, d, w, q, dq, rho, h):
-    for _ in range(k):
-        f[0](d, w, q, dq, rho, h)
+@nb.njit(cache=True)
+def timed_coriolis(out, batch, f, d, w, q, dq, rho, C):
+    for b in range(out.shape[0]):
+        t0 = _clock()
+        for _ in range(batch):
+            f[0](d, w, q, dq, rho, C)
+        out[b] = (_clock() - t0) / max(batch, 1)
 
 
-@nb.njit(cache=True, _nrt=False)
-def _loop_regressor(k, f, d, w, q, dq, v, a, Y):
-    for _ in range(k):
-        f[0](d, w, q, dq, v, a, Y)
+@nb.njit(cache=True)
+def timed_regressor(out, batch, f, d, w, q, dq, v, a, Y):
+    for b in range(out.shape[0]):
+        t0 = _clock()
+        for _ in range(batch):
+            f[0](d, w, q, dq, v, a, Y)
+        out[b] = (_clock() - t0) / max(batch, 1)
 
 
-def time_batches(run, batch, n_batches):
-    """Per-call time [us] of ``run(batch)`` (a compiled loop of ``batch`` calls): median and
-    99th percentile over ``n_batches`` batches."""
-    run(batch)
-    ts = np.empty(n_batches)
-    gc.disable()
-    try:
-        for i in range(n_batches):
-            t0 = time.perf_counter_ns()
-            run(batch)
-            ts[i] = (time.perf_counter_ns() - t0) / batch
-    finally:
-        gc.enable()
-    ts *= 1e-3
-    return float(np.median(ts)), float(np.percentile(ts, 99))
+def stats_us(ns):
+    """Median and 99th percentile [us] of per-step times in ns."""
+    return float(np.median(ns)) * 1e-3, float(np.percentile(ns, 99)) * 1e-3
 
 
 class CompiledStep:
@@ -189,12 +193,25 @@ class CompiledStep:
                          t2=z(n), e=z(n), de=z(n), dqr=z(n), ddqr=z(n), s=z(n), Y=z((n, p)),
                          te=z(n), KD=z((n, n)), tp=z(p), tau=z(n), rho_dot=z(p))
 
-    def run(self, k, q, dq, ref, rho_hat):
+    def args(self, q, dq, ref, rho_hat):
         c, f, b = self.c, self.cm.fns, self.bufs
-        return compiled_steps(k, f.mass, f.coriolis, f.regressor, self.cm.data, self.work, q, dq,
-                              ref.qd, ref.dqd, ref.ddqd, ref.K, c.gain_rho, rho_hat, c._Ginv,
-                              c.gamma, c.include_lambda_dot, c.adapt, c.force_compensation,
-                              c._gdiag, *b.values())
+        return (f.mass, f.coriolis, f.regressor, self.cm.data, self.work, q, dq, ref.qd, ref.dqd,
+                ref.ddqd, ref.K, c.gain_rho, rho_hat, c._Ginv, c.gamma, c.include_lambda_dot,
+                c.adapt, c.force_compensation, c._gdiag, *b.values())
+
+    def run(self, k, q, dq, ref, rho_hat):
+        return _steps(k, *self.args(q, dq, ref, rho_hat))
+
+    def timed(self, n_batches, batch, q, dq, ref, rho_hat):
+        out = np.empty(n_batches)
+        args = self.args(q, dq, ref, rho_hat)
+        timed_steps(out[:2], batch, *args)  # compile / warm up
+        gc.disable()
+        try:
+            timed_steps(out, batch, *args)
+        finally:
+            gc.enable()
+        return out
 
 
 def naive_loop(panda, task, nominal, rho0, horizon, Ginv, dt=1e-3):
@@ -248,7 +265,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--calls", type=int, default=20000)
     ap.add_argument("--horizon", type=float, default=10.0)
-    ap.add_argument("--batch", type=int, default=2000,
+    ap.add_argument("--batch", type=int, default=20,
                     help="compiled steps per timed batch (section 7)")
     ap.add_argument("--naive-horizon", type=float, default=1.0,
                     help="horizon of the naive loop [s], extrapolated to 10 s")
@@ -344,39 +361,37 @@ def main(argv=None):
     np.testing.assert_allclose(b["tau"], out.tau, rtol=0, atol=scale_tau)
     np.testing.assert_allclose(b["rho_dot"], out.dstate, rtol=0,
                                atol=1e-10 * (1 + np.abs(out.dstate).max()))
-    n_batches = max(50, args.calls // 200)
-    cmed, cp99 = time_batches(lambda k: cstep.run(k, q, dq, ref, rho_hat), args.batch, n_batches)
-    # calling a compiled loop from Python costs ~0.2 ms here (boxing the function arguments):
-    # measured with 0 steps, it is spread over the batch and included in the figures
-    call0 = time_batches(lambda k: cstep.run(0 * k, q, dq, ref, rho_hat), 1, 20)[0]
-    print(f"compiled control step (tree kernels M, C at nominal rho, regressor + law kernels, one "
-          f"compiled call) median {cmed:7.2f} us   p99 {cp99:7.2f} us   (batches of {args.batch}, "
-          f"including {call0 / args.batch:.2f} us per step of the Python call of the batch; "
-          f"same torque and rho_hat' as MRAC.__call__, checked; {med / cmed:.1f}x faster than "
-          f"MRAC.__call__, {nmed / cmed:.1f}x than the naive numpy step)")
+    n_batches = max(200, args.calls // args.batch)
+    cmed, cp99 = stats_us(cstep.timed(n_batches, args.batch, q, dq, ref, rho_hat))
+    clock = stats_us(cstep.timed(n_batches, 0, q, dq, ref, rho_hat))[0]  # the clock pair alone
+    print(f"compiled control step (tree kernels M, C at nominal rho, regressor + law kernels, "
+          f"compiled) median {cmed:7.2f} us   p99 {cp99:7.2f} us   (timed inside the compiled "
+          f"loop in {n_batches} batches of {args.batch}, clock {clock / args.batch:.3f} us per step "
+          f"included; same torque and rho_hat' as MRAC.__call__, checked; {med / cmed:.1f}x faster "
+          f"than MRAC.__call__, {nmed / cmed:.1f}x than the naive numpy step)")
     cm, w = cstep.cm, cstep.work
     fns, dat = cm.fns, cm.data
-    Mb, Cb, Nb, hb, Yb = np.zeros((n, n)), np.zeros((n, n)), np.zeros(n), np.zeros(n), np.zeros((n, 70))
+    Mb, Cb, Yb = np.zeros((n, n)), np.zeros((n, n)), np.zeros((n, 70))
     dqr, ddqr = b["dqr"].copy(), b["ddqr"].copy()
+    out = np.empty(n_batches)
+
+    def kt(fun, *a):
+        fun(out[:2], args.batch, *a)
+        fun(out, args.batch, *a)
+        return stats_us(out)[0]
+
     kern = {
-        "M (CRBA)": (lambda k: _loop_mass(k, fns.mass, dat, w, q, nominal, Mb),
+        "M (CRBA)": (kt(timed_mass, fns.mass, dat, w, q, nominal, Mb),
                      costs["pin.crba (gain model)"], "pin.crba"),
-        "C (Christoffel)": (lambda k: _loop_coriolis(k, fns.coriolis, dat, w, q, dq, nominal, Cb),
+        "C (Christoffel)": (kt(timed_coriolis, fns.coriolis, dat, w, q, dq, nominal, Cb),
                             costs["pin.computeCoriolisMatrix"], "pin.computeCoriolisMatrix"),
-        "N (gravity)": (lambda k: _loop_gravity(k, fns.gravity, dat, w, q, nominal, Nb),
-                        timeit(lambda: pin.computeGeneralizedGravity(mg, dg, q), 5000)[0],
-                        "pin.computeGeneralizedGravity"),
-        "bias C dq + N": (lambda k: _loop_bias(k, fns.bias, dat, w, q, dq, nominal, hb),
-                          timeit(lambda: pin.nonLinearEffects(mg, dg, q, dq), 5000)[0],
-                          "pin.nonLinearEffects"),
-        "Y (Slotine-Li regressor)": (lambda k: _loop_regressor(k, fns.regressor, dat, w, q, dq, dqr,
-                                                               ddqr, Yb),
+        "Y (Slotine-Li regressor)": (kt(timed_regressor, fns.regressor, dat, w, q, dq, dqr, ddqr, Yb),
                                      costs["pin.computeJointTorqueRegressor x2"],
                                      "pin.computeJointTorqueRegressor x2"),
     }
-    print("  compiled kernel (in a compiled loop)      vs the Pinocchio call it replaces (from Python)")
-    for name, (run_k, pin_us, pin_name) in kern.items():
-        kmed, _ = time_batches(run_k, args.batch, 30)
+    print("  compiled kernel (timed in the compiled loop)  vs the Pinocchio call it replaces "
+          "(from Python)")
+    for name, (kmed, pin_us, pin_name) in kern.items():
         print(f"  {name:26s} median {kmed:6.2f} us   {pin_name:36s} {pin_us:6.2f} us")
 
     # 5. simulation (a short run first: numba compiles the engine's kernels once)
