@@ -539,31 +539,89 @@ def _add_A(G, c, X, j):
 
 
 @kernel
-def _add_crf_A(G, H, c, X, i, Y, j):
-    """``G += c (X[i] x*) A(Y[j])``, with ``H`` (6, 10) scratch."""
-    for r in range(6):
-        for col in range(10):
-            H[r, col] = 0.0
-    _add_A(H, 1.0, Y, j)
-    w0 = c * X[i, 0]
-    w1 = c * X[i, 1]
-    w2 = c * X[i, 2]
-    u0 = c * X[i, 3]
-    u1 = c * X[i, 4]
-    u2 = c * X[i, 5]
-    for col in range(10):
-        n0 = H[0, col]
-        n1 = H[1, col]
-        n2 = H[2, col]
-        f0 = H[3, col]
-        f1 = H[4, col]
-        f2 = H[5, col]
-        G[0, col] += w1 * n2 - w2 * n1 + u1 * f2 - u2 * f1
-        G[1, col] += w2 * n0 - w0 * n2 + u2 * f0 - u0 * f2
-        G[2, col] += w0 * n1 - w1 * n0 + u0 * f1 - u1 * f0
-        G[3, col] += w1 * f2 - w2 * f1
-        G[4, col] += w2 * f0 - w0 * f2
-        G[5, col] += w0 * f1 - w1 * f0
+def _icol(G, H, col, p, q, a, c):
+    """Column ``col`` (inertia entry (p, q)) of ``1/2 [(v x*) A(w) + (w x*) A(v)]``, whose
+    torque rows are ``1/2 [a x (E c) + c x (E a)]`` (``E`` the entry's symmetric basis
+    matrix, ``a, c`` the angular velocities; ``H[r, p] = (a x e_p)_r``,
+    ``H[r, 3 + p] = (c x e_p)_r``)."""
+    for r in range(3):
+        t = H[r, p] * c[q] + H[r, 3 + p] * a[q]
+        if p != q:
+            t += H[r, q] * c[p] + H[r, 3 + q] * a[p]
+        G[r, col] += 0.5 * t
+
+
+@kernel
+def _add_sym_crf_A(G, H, L, iv, iw):
+    """``G += 1/2 [(v x*) A(w) + (w x*) A(v)]`` for ``v = L[iv] = (a, b)``,
+    ``w = L[iw] = (c, e)``, in closed form (vector triple products; the terms in the unit
+    vector of an h column cancel in the torque rows):
+
+    - mass column: ``(0, 1/2 (a x e + c x b))``;
+    - h_j columns: ``(1/2 (a e_j - e a_j + c b_j - b c_j), 1/2 (c a_j + a c_j) - (a.c) 1_j)``;
+    - inertia columns: :func:`_icol`.
+    """
+    a0 = L[iv, 0]
+    a1 = L[iv, 1]
+    a2 = L[iv, 2]
+    b0 = L[iv, 3]
+    b1 = L[iv, 4]
+    b2 = L[iv, 5]
+    c0 = L[iw, 0]
+    c1 = L[iw, 1]
+    c2 = L[iw, 2]
+    e0 = L[iw, 3]
+    e1 = L[iw, 4]
+    e2 = L[iw, 5]
+    G[3, 0] += 0.5 * (a1 * e2 - a2 * e1 + c1 * b2 - c2 * b1)
+    G[4, 0] += 0.5 * (a2 * e0 - a0 * e2 + c2 * b0 - c0 * b2)
+    G[5, 0] += 0.5 * (a0 * e1 - a1 * e0 + c0 * b1 - c1 * b0)
+    ac = a0 * c0 + a1 * c1 + a2 * c2
+    for j in range(3):
+        aj = L[iv, j]
+        bj = L[iv, 3 + j]
+        cj = L[iw, j]
+        ej = L[iw, 3 + j]
+        G[0, 1 + j] += 0.5 * (a0 * ej - e0 * aj + c0 * bj - b0 * cj)
+        G[1, 1 + j] += 0.5 * (a1 * ej - e1 * aj + c1 * bj - b1 * cj)
+        G[2, 1 + j] += 0.5 * (a2 * ej - e2 * aj + c2 * bj - b2 * cj)
+        G[3, 1 + j] += 0.5 * (c0 * aj + a0 * cj)
+        G[4, 1 + j] += 0.5 * (c1 * aj + a1 * cj)
+        G[5, 1 + j] += 0.5 * (c2 * aj + a2 * cj)
+        G[3 + j, 1 + j] -= ac
+    # x x e_0 = (0, x2, -x1), x x e_1 = (-x2, 0, x0), x x e_2 = (x1, -x0, 0)
+    H[0, 0] = 0.0
+    H[1, 0] = a2
+    H[2, 0] = -a1
+    H[0, 1] = -a2
+    H[1, 1] = 0.0
+    H[2, 1] = a0
+    H[0, 2] = a1
+    H[1, 2] = -a0
+    H[2, 2] = 0.0
+    H[0, 3] = 0.0
+    H[1, 3] = c2
+    H[2, 3] = -c1
+    H[0, 4] = -c2
+    H[1, 4] = 0.0
+    H[2, 4] = c0
+    H[0, 5] = c1
+    H[1, 5] = -c0
+    H[2, 5] = 0.0
+    a = H[3]
+    c = H[4]
+    a[0] = a0
+    a[1] = a1
+    a[2] = a2
+    c[0] = c0
+    c[1] = c1
+    c[2] = c2
+    _icol(G, H, 4, 0, 0, a, c)
+    _icol(G, H, 5, 0, 1, a, c)
+    _icol(G, H, 6, 1, 1, a, c)
+    _icol(G, H, 7, 0, 2, a, c)
+    _icol(G, H, 8, 1, 2, a, c)
+    _icol(G, H, 9, 2, 2, a, c)
 
 
 @kernel
@@ -598,8 +656,7 @@ def regressor_full(d, w, q, dq, v, a, Y):
             for col in range(10):
                 G[r, col] = 0.0
         _add_A(G, 1.0, L, 2)
-        _add_crf_A(G, H, 0.5, L, 0, L, 1)
-        _add_crf_A(G, H, 0.5, L, 1, L, 0)
+        _add_sym_crf_A(G, H, L, 0, 1)
         b = 10 * k
         i = k
         while i >= 0:
