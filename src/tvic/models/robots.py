@@ -150,7 +150,9 @@ def load_robot(name_or_urdf_path, **options) -> PinocchioModel:
     -------
     PinocchioModel
         With ``n_dof``, ``mass_matrix(q)``, ``coriolis(q, dq)``, ``gravity(q)``,
-        ``regressor(q, dq, dqr, ddqr)``, ``parameters()``.
+        ``regressor(q, dq, dqr, ddqr)``, ``parameters()`` (Pinocchio's), ``compiled()``
+        (the compiled kernels over its kinematic tree, for the compiled engine) and
+        ``frame_pose(frame, q)`` / ``frame_jacobian(frame, q)``.
 
     Raises
     ------
@@ -159,7 +161,8 @@ def load_robot(name_or_urdf_path, **options) -> PinocchioModel:
     MissingDependencyError
         The robot needs an optional extra (``pip install tvic[robots]``).
     URDFError
-        The URDF is missing, malformed or has joints tvic cannot control.
+        The URDF is missing, malformed, has joints tvic cannot control, a closed chain or
+        a link whose inertia is not physical (the joint is named).
     """
     bad = sorted(set(options) - set(OPTIONS))
     if bad:
