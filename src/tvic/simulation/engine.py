@@ -30,7 +30,7 @@ import numpy as np
 import numba as nb
 
 from .. import _dispatch as D
-from .._nb import inline_kernel, kernel, solve_into
+from .._nb import cholesky_solve_into, inline_kernel, kernel, solve_into
 from .._signal_kernel import signal_eval
 from .chain import actuate, saturate, sense
 
@@ -65,37 +65,6 @@ def eval_slot(T, g, t):
 
 
 @inline_kernel
-def _chol_solve(M, b, x, L):
-    """Solve ``M x = b`` for symmetric positive-definite ``M`` by Cholesky (into ``L``);
-    False when ``M`` is not positive definite."""
-    n = M.shape[0]
-    for j in range(n):
-        acc = M[j, j]
-        for k in range(j):
-            acc -= L[j, k] * L[j, k]
-        if not acc > 0.0:
-            return False
-        d = np.sqrt(acc)
-        L[j, j] = d
-        for i in range(j + 1, n):
-            a = M[i, j]
-            for k in range(j):
-                a -= L[i, k] * L[j, k]
-            L[i, j] = a / d
-    for i in range(n):
-        a = b[i]
-        for k in range(i):
-            a -= L[i, k] * x[k]
-        x[i] = a / L[i, i]
-    for i in range(n - 1, -1, -1):
-        a = x[i]
-        for k in range(i + 1, n):
-            a -= L[k, i] * x[k]
-        x[i] = a / L[i, i]
-    return True
-
-
-@inline_kernel
 def plant_accel(P, rho, q, dq, tau, A, use_A, te, S, ddq):
     """The plant's acceleration under ``tau + A q''`` and the load ``te``:
     ``(M - A) q'' = tau + te - C dq - N`` (M and h left in ``S``). False when singular."""
@@ -109,7 +78,7 @@ def plant_accel(P, rho, q, dq, tau, A, use_A, te, S, ddq):
             for j in range(n):
                 S.Ma[i, j] = S.Mp[i, j] - A[i, j]
         return solve_into(S.Ma, S.rhs, ddq, S.sw)
-    return _chol_solve(S.Mp, S.rhs, ddq, S.Ma)
+    return cholesky_solve_into(S.Mp, S.rhs, ddq, S.Ma)
 
 
 @inline_kernel
