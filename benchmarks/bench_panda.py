@@ -92,7 +92,7 @@ class LeanStep:
         n, p = m.n_dof, m.n_params
         self.c, self.m = ctrl, m
         self.rho_g = ctrl.gain_rho
-        self.Ginv = ctrl._Ginv
+        self.Ginv = np.linalg.inv(ctrl.Gamma)
         z = np.empty
         self.e, self.de, self.t1, self.t2 = z(n), z(n), z(n), z(n)
         self.dqr, self.ddqr, self.s, self.tau, self.te = z(n), z(n), z(n), z(n), np.zeros(n)
@@ -108,7 +108,7 @@ class LeanStep:
                              self.dqr, self.ddqr, self.s)
         Y = m._regressor(q, dq, self.dqr, self.ddqr)
         laws.mrac_output(c.gamma, c.adapt, c.force_compensation, ref.K, Mg, Cg, Y, rho_hat, self.s,
-                          self.te, self.Ginv, c._gdiag, self.KD, self.tp, self.tau, self.rho_dot)
+                          self.te, self.Ginv, c.Gamma_is_diagonal, self.KD, self.tp, self.tau, self.rho_dot)
         return self.tau, self.rho_dot
 
 
@@ -196,8 +196,8 @@ class CompiledStep:
     def args(self, q, dq, ref, rho_hat):
         c, f, b = self.c, self.cm.fns, self.bufs
         return (f.mass, f.coriolis, f.regressor, self.cm.data, self.work, q, dq, ref.qd, ref.dqd,
-                ref.ddqd, ref.K, c.gain_rho, rho_hat, c._Ginv, c.gamma, c.include_lambda_dot,
-                c.adapt, c.force_compensation, c._gdiag, *b.values())
+                ref.ddqd, ref.K, c.gain_rho, rho_hat, np.linalg.inv(c.Gamma), c.gamma, c.include_lambda_dot,
+                c.adapt, c.force_compensation, c.Gamma_is_diagonal, *b.values())
 
     def run(self, k, q, dq, ref, rho_hat):
         return _steps(k, *self.args(q, dq, ref, rho_hat))
@@ -314,7 +314,7 @@ def main(argv=None):
         GAMMA, True, q, dq, ref.qd, ref.dqd, ref.ddqd, Mg, Cg, *bufs)
     ob = [np.empty((n, n)), np.empty(70), np.empty(n), np.empty(70)]
     parts["laws.mrac_output"] = lambda: laws.mrac_output(
-        GAMMA, True, False, ref.K, Mg, Cg, Y, rho_hat, out.s, np.zeros(n), ctrl._Ginv, ctrl._gdiag, *ob)
+        GAMMA, True, False, ref.K, Mg, Cg, Y, rho_hat, out.s, np.zeros(n), np.linalg.inv(ctrl.Gamma), ctrl.Gamma_is_diagonal, *ob)
     KD = ob[0]
     parts["_nb.sym_min_eig (K_D)"] = lambda: _nb.sym_min_eig(KD, np.empty_like(KD))
     D = np.empty((n, n))
@@ -342,14 +342,14 @@ def main(argv=None):
     # 4. naive numpy reference
     nd = panda._model.createData()
     tau_n, rd_n, kd_n = naive_step(panda._model, nd, mg, mg.createData(), q, dq, ref, rho_hat,
-                                   ctrl._Ginv)
+                                   np.linalg.inv(ctrl.Gamma))
     np.testing.assert_allclose(tau_n, out.tau, rtol=1e-10, atol=1e-9)
     np.testing.assert_allclose(rd_n, out.dstate, rtol=1e-10, atol=1e-9)
     kd_lib = ctrl(t, q, dq, ref, rho_hat).kd_min_eig  # with diagnostics
     assert abs(kd_n - kd_lib) <= 1e-9 * max(1.0, abs(kd_n))
     md2 = mg.createData()
     nmed, np99 = timeit(lambda: naive_step(panda._model, nd, mg, md2, q, dq, ref, rho_hat,
-                                           ctrl._Ginv), max(2000, args.calls // 4))
+                                           np.linalg.inv(ctrl.Gamma)), max(2000, args.calls // 4))
     print(f"naive numpy reference step       median {nmed:7.2f} us   p99 {np99:7.2f} us   "
           f"(library is {nmed / med:.2f}x faster, lean {nmed / lmed:.2f}x)")
 
@@ -396,8 +396,7 @@ def main(argv=None):
 
     # 5. simulation (a short run first: numba compiles the engine's kernels once)
     q0, dq0 = task.reference(0.0).qd, task.reference(0.0).dqd
-    run = lambda T: simulate(panda, ctrl, task, horizon=T, dt=1e-3, q0=q0, dq0=dq0, rho0=nominal,
-                             backend="python")
+    run = lambda T: simulate(panda, ctrl, task, horizon=T, dt=1e-3, q0=q0, dq0=dq0, rho0=nominal)
     run(0.01)
     w0 = time.perf_counter()
     res = run(args.horizon)
@@ -410,7 +409,7 @@ def main(argv=None):
     # 6. the naive RK4 loop, on a shorter horizon, checked against tvic.simulate
     T = min(args.naive_horizon, args.horizon)
     w0 = time.perf_counter()
-    qn, dqn, stn = naive_loop(panda, task, nominal, nominal, T, ctrl._Ginv)
+    qn, dqn, stn = naive_loop(panda, task, nominal, nominal, T, np.linalg.inv(ctrl.Gamma))
     nsim = time.perf_counter() - w0
     S = res.signals
     kT = round(T / 1e-3)

@@ -90,7 +90,7 @@ def run(args):
         plant, ctrl, rho0, pp = setups[name]
         w0 = time.perf_counter()
         res = simulate(plant, ctrl, task, horizon=args.horizon, dt=args.dt, q0=q0, dq0=dq0,
-                       rho0=rho0, plant_params=pp, backend="python")
+                       rho0=rho0, plant_params=pp)
         walls[name] = time.perf_counter() - w0
         if not res.ok:
             print(f"{name}: {res.message}", file=sys.stderr)

@@ -296,8 +296,9 @@ class Controller:
         tau_e : array, shape (n,), optional
             Measured external torque (law (36)); zeros if omitted.
         diagnostics : bool
-            Also return ``s``, ``D``, ``kd_min_eig`` (and ``V`` when ``M_plant`` and
-            ``rho_plant`` are given).
+            Also return ``D`` and ``kd_min_eig`` (and ``V`` when ``M_plant`` and
+            ``rho_plant``, the plant's M and true parameters, are given); ``s`` is always
+            returned (None for laws without one).
         work : optional
             A workspace from :meth:`new_workspace`, reused.
 
@@ -320,15 +321,14 @@ class Controller:
         st = cc.step[0](cc.consts, w, cm.data, mw, float(t), q, dq, rr, x, te, tau, A, dx)
         if st != OK:
             raise NumericalError(STATUS_MESSAGES.get(st, f"status {st}"))
-        s = D = None
-        kd = Vv = float("nan")
+        Mp = np.zeros((n, n)) if M_plant is None else np.ascontiguousarray(M_plant, dtype=float)
+        rp = (np.zeros(self.model.n_params) if rho_plant is None
+              else np.ascontiguousarray(rho_plant, dtype=float))
+        out = np.zeros(n + 2 + n * n)
+        cc.diag[0](cc.consts, w, cm.data, mw, q, dq, rr, x, Mp, rp, out)
+        s = None if np.all(np.isnan(out[:n])) else out[:n].copy()
+        kd, D, Vv = float("nan"), None, float("nan")
         if diagnostics:
-            Mp = np.zeros((n, n)) if M_plant is None else np.ascontiguousarray(M_plant, dtype=float)
-            rp = (np.zeros(self.model.n_params) if rho_plant is None
-                  else np.ascontiguousarray(rho_plant, dtype=float))
-            out = np.zeros(n + 2 + n * n)
-            cc.diag[0](cc.consts, w, cm.data, mw, q, dq, rr, x, Mp, rp, out)
-            s = None if np.all(np.isnan(out[:n])) else out[:n].copy()
             kd = float(out[n + 1])
             D = out[n + 2:].reshape(n, n).copy()
             if M_plant is not None and rho_plant is not None:
