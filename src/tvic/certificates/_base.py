@@ -23,6 +23,7 @@ class Row(NamedTuple):
     status: str          #: "pass", "fail" or "unknown"
     certified: bool      #: True when the verdict is rigorous (whole-interval pass, or a concrete violation)
     note: str            #: how it was established, or why it could not be
+    gate: bool = True    #: True when the row decides the exit status (False: informational)
 
 
 def finite_or_str(x):
@@ -80,6 +81,10 @@ class ConditionResult:
         Every sampled time and margin (for plots).
     where : dict
         Extra location information (configuration, velocity) for state-dependent checks.
+    gate : bool
+        True when the condition decides ``passed`` of its certificate (and the exit status
+        of ``tvic check``); False for informational rows (a sampled first pass, a lemma whose
+        hypotheses the loop does not meet).
     """
 
     key: str
@@ -94,6 +99,7 @@ class ConditionResult:
     t: np.ndarray = field(default_factory=lambda: np.zeros(0))
     values: np.ndarray = field(default_factory=lambda: np.zeros(0))
     where: dict = field(default_factory=dict)
+    gate: bool = True
 
     @property
     def passed(self) -> bool:
@@ -101,14 +107,14 @@ class ConditionResult:
 
     def row(self) -> Row:
         return Row(self.name, self.passed, float(self.margin), float(self.worst_time),
-                   self.status, bool(self.certified), self.note)
+                   self.status, bool(self.certified), self.note, bool(self.gate))
 
     def to_dict(self) -> dict:
         return jsonable({
             "key": self.key, "name": self.name, "status": self.status, "passed": self.passed,
             "margin": self.margin, "lower_bound": self.lower_bound,
             "worst_time": self.worst_time, "certified": self.certified, "units": self.units,
-            "note": self.note, "where": self.where,
+            "note": self.note, "where": self.where, "gate": self.gate,
         })
 
 
@@ -150,7 +156,8 @@ class ConditionSet:
 
     @property
     def passed(self) -> bool:
-        return all(c.passed for c in self.conditions)
+        """True when every deciding condition (``gate``) holds."""
+        return all(c.passed for c in self.conditions if c.gate)
 
     @property
     def rows(self) -> list:

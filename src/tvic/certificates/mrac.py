@@ -95,6 +95,48 @@ class ConfigurationBox:
     def n_dof(self) -> int:
         return self.q_lo.size
 
+    @classmethod
+    def around(cls, task, t_span, *, q_margin=0.1, dq_margin=0.5, dq_scale=1.0,
+               n_q: int = 9, n_samples: int = 4001) -> "ConfigurationBox":
+        """The box spanned by the desired motion plus margins: ``q`` within ``q_margin`` of
+        the range of ``q_d(t)``, ``|q'| <= dq_scale max |q_d'| + dq_margin`` (symmetric).
+
+        The range of ``q_d`` is taken from ``n_samples`` samples over ``t_span`` (the box is
+        a stated assumption of the certificates; it need not contain ``q_d`` exactly).
+
+        Parameters
+        ----------
+        task : ImpedanceTask
+        t_span : (float, float)
+            [s]
+        q_margin : float or array (n,)
+            [rad], >= 0.
+        dq_margin : float or array (n,)
+            [rad/s], >= 0.
+        dq_scale : float
+            Factor on the largest desired speed (>= 0).
+        """
+        from .schedule import _span
+
+        t0, t1 = _span(t_span)
+        n = task.n_dof
+        qm = np.broadcast_to(V.array("q_margin", np.atleast_1d(q_margin), (None,)), (n,)) \
+            if np.ndim(q_margin) == 0 else V.array("q_margin", q_margin, (n,))
+        dm = np.broadcast_to(V.array("dq_margin", np.atleast_1d(dq_margin), (None,)), (n,)) \
+            if np.ndim(dq_margin) == 0 else V.array("dq_margin", dq_margin, (n,))
+        if np.any(qm < 0) or np.any(dm < 0):
+            raise ValidationError("q_margin", "margins >= 0", (q_margin, dq_margin))
+        dq_scale = V.scalar("dq_scale", dq_scale, nonneg=True)
+        t = np.linspace(t0, t1, V.positive_int("n_samples", n_samples, minimum=2))
+        sig = task.trajectory.signal
+        segs = np.searchsorted(sig.breaks, t, side="left")
+        q = np.stack([eval_segment(sig, s_, [tt], 0)[0] for s_, tt in zip(segs, t)]) \
+            if t.size < 50 else np.concatenate([eval_segment(sig, s_, t[segs == s_], 0)
+                                               for s_ in np.unique(segs)])
+        dq = np.concatenate([eval_segment(sig, s_, t[segs == s_], 1) for s_ in np.unique(segs)])
+        vmax = dq_scale * np.max(np.abs(dq), axis=0) + dm
+        return cls(np.min(q, axis=0) - qm, np.max(q, axis=0) + qm, -vmax, vmax, n_q)
+
     def configurations(self) -> np.ndarray:
         """Grid of configurations, shape (N_q, n)."""
         axes = [np.linspace(a, b, self.n_q) if b > a else np.array([a])

@@ -57,8 +57,9 @@ class CertificateReport:
 
     @property
     def passed(self) -> bool:
-        """True only when every condition of every certificate holds."""
-        return all(r.passed for r in self.rows)
+        """True only when every deciding row (``gate``) of every certificate holds;
+        informational rows (``gate=False``) are shown but do not decide."""
+        return all(r.passed for r in self.rows if r.gate)
 
     def to_dict(self) -> dict:
         return jsonable({"passed": self.passed,
