@@ -330,8 +330,9 @@ def _bnb(pb: _Problem, key, *, n_t0, max_boxes, refine, rtol):
     lower, status, evals, complete, and leaves (for the note)."""
     lo0, hi0 = pb.box.q_lo.copy(), pb.box.q_hi.copy()
     boxes = []
+    total = sum(b - a for a, b in pb.spans) or 1.0
     for pid, (a, b) in enumerate(pb.spans):
-        m = max(1, n_t0 if b > a else 1)
+        m = max(1, int(round(n_t0 * (b - a) / total))) if b > a else 1
         edges = np.linspace(a, b, m + 1) if b > a else np.array([a, a])
         for k in range(len(edges) - 1):
             boxes.append((int(pb.segs[pid]), float(edges[k]), float(edges[k + 1]), lo0, hi0))

@@ -37,6 +37,7 @@ from ..errors import ValidationError
 from ..models.base import ManipulatorModel
 from ._base import ConditionSet, ConditionResult, jsonable, status_from, sym_eig_extremes
 from ._bnb import certified_min
+from ._kernels import damping_stack, kd_stack
 from ._signals import MatrixSchedule, eval_segment, pieces_of
 
 __all__ = ["StabilityWarning", "ConfigurationBox", "MracCertificate", "check_mrac",
@@ -228,8 +229,8 @@ def _mass_coriolis(model, rho, q, dq):
     M = np.empty((m, n, n)); C = np.empty((m, n, n))
     for k in range(m):
         qk = np.ascontiguousarray(q[k]); dqk = np.ascontiguousarray(dq[k])
-        M[k] = model._mass(qk, rho)
-        C[k] = model._coriolis(qk, dqk, rho)
+        M[k] = model.mass_matrix(qk, rho)
+        C[k] = model.coriolis(qk, dqk, rho)
     return M, C
 
 
@@ -417,7 +418,7 @@ def _check_desired(model, task, gamma, Gamma, rho, t_span, n_samples):
         q, dq = des.at(pid, t)
         M, C = _mass_coriolis(model, rho, q, dq)
         K = des.K_at(pid, t)
-        f, _ = _lam(K @ M / gamma - C)
+        f, _ = _lam(kd_stack(gamma, K, M, C))
         return f, q, dq, M
 
     f, q, dq, M = margins(des.pid, des.t)
@@ -475,15 +476,15 @@ def _check_logged(model, stiffness, gamma, Gamma, rho, along, mass_floor, task):
         rh = V.array("along['rho_hat']", sig.get("rho_hat"), (m, model.n_params))
         M = np.empty((m, n, n)); C = np.empty((m, n, n))
         for k in range(m):
-            Mk = np.ascontiguousarray(model._mass(q[k], rh[k]))
+            Mk = np.ascontiguousarray(model.mass_matrix(q[k], rh[k]))
             laws.shift_to_floor(Mk, mass_floor, np.empty_like(Mk))
             M[k] = Mk
-            C[k] = model._coriolis(q[k], dq[k], rh[k])
+            C[k] = model.coriolis(q[k], dq[k], rh[k])
         desc = "the logged estimate rho_hat (with the mass floor)"
     else:
         M, C = _mass_coriolis(model, rho, q, dq)
         desc = "the given gain parameters"
-    f, _ = _lam(K @ M / gamma - C)
+    f, _ = _lam(kd_stack(gamma, K, M, C))
     i = int(np.argmin(f))
     note, runs, frac = _kd_note(t, f, f"at the {m} logged samples (q, q' of the run), gains from {desc}")
     kd = ConditionResult("kd", "K_D = K(t) M/gamma - C > 0 (Theorem 1)",
@@ -507,8 +508,8 @@ def _check_box(model, stiffness, gamma, Gamma, rho, box, t_span, n_samples, rtol
     K = MatrixSchedule("task", stiffness, n)
     Q = box.configurations(); W = box.velocity_vertices()
     nq, nv = Q.shape[0], W.shape[0]
-    Mq = np.stack([model._mass(np.ascontiguousarray(qk), rho) for qk in Q])
-    Cqv = np.stack([[model._coriolis(np.ascontiguousarray(qk), np.ascontiguousarray(wk), rho)
+    Mq = np.stack([model.mass_matrix(np.ascontiguousarray(qk), rho) for qk in Q])
+    Cqv = np.stack([[model.coriolis(np.ascontiguousarray(qk), np.ascontiguousarray(wk), rho)
                      for wk in W] for qk in Q])  # (nq, nv, n, n)
     absM = np.abs(Mq)
     spans = pieces_of(t0, t1, K.breaks)
@@ -516,7 +517,7 @@ def _check_box(model, stiffness, gamma, Gamma, rho, box, t_span, n_samples, rtol
 
     def all_margins(pid, t):
         Kt = K.eval(segs[pid], t, 0)  # (m, n, n)
-        A = np.matmul(Kt[:, None], Mq[None])[:, :, None] / gamma - Cqv[None]
+        A = kd_stack(gamma, Kt[:, None, None], Mq[None, :, None], Cqv[None])
         f, s = _lam(A)  # (m, nq, nv)
         return f, s
 
@@ -723,8 +724,9 @@ def check_varying_loop(model, task, alpha=None, *, H=None, H_rho=None, damping_g
         Md, Cd = (MH, CH) if np.array_equal(damping_rho, H_rho) else _mass_coriolis(model, damping_rho, q, dq)
         Mdd = Cd + np.swapaxes(Cd, -1, -2)
         g = damping_gamma
-        D = g * np.eye(n) + K @ Md / g
-        Dd = (Kd @ Md + K @ Mdd) / g
+        D = damping_stack(g, K, Md)
+        # D' = (K' M + K M')/gamma, through (32): (gamma I + K' M/gamma) + (gamma I + K M'/gamma) - 2 gamma I
+        Dd = damping_stack(g, Kd, Md) + damping_stack(g, K, Mdd) - 2 * g * np.eye(n)
         d_desc = "D = gamma I + K M/gamma"
     else:
         D, Dd = Dprof, Ddprof
