@@ -74,9 +74,8 @@ __all__ = ["LoopCertificate", "check_closed_loop", "loop_matrices", "LOOP_KEYS"]
 EPS = np.finfo(float).eps
 
 LOOP_KEYS = {
-    "loop": ("closed loop{variant}: S = K/gamma - X(q, q') > 0, "
-             "V = |M e' + gamma e|^2/2 + mu |e|^2/2 decreasing", "1/s"),
-    "kd": ("Theorem 1: sym K_D = sym(K M)/gamma - M'/2 > 0", "kg m^2/s"),
+    "loop": ("closed loop{variant}: S = K/gamma - X(q, q') > 0 over the box", "1/s"),
+    "kd": ("Theorem 1: sym K_D = sym(K M)/gamma - M'/2 > 0 over the box", "kg m^2/s"),
 }
 
 
@@ -435,7 +434,7 @@ def _sample_times(pb: _Problem, n_time: int):
 
 def check_closed_loop(model, stiffness, gamma, box, *, t_span, lambda_dot: bool = True,
                       rho=None, mu=None, conditions=("loop", "kd"), max_configs: int | None = None,
-                      n_time: int = 64, max_boxes: int = 4000, refine: bool | None = None,
+                      n_time: int | None = None, max_boxes: int = 4000, refine: bool | None = None,
                       rtol: float = 1e-3, n_t0: int = 8) -> LoopCertificate:
     r"""Certify the MRAC closed loop (exact parameters) and Theorem 1's assumption over a box.
 
@@ -462,8 +461,9 @@ def check_closed_loop(model, stiffness, gamma, box, *, t_span, lambda_dot: bool 
     conditions : sequence of "loop", "kd"
     max_configs : int, optional
         Configurations of the sampled pass (default 2000 for n <= 3, else 64).
-    n_time : int
-        Times of the sampled pass (plus the times where a diagonal entry of K is smallest).
+    n_time : int, optional
+        Times of the sampled pass (default 400 for n <= 3, else 64; plus the times where a
+        diagonal entry of K is smallest).
     max_boxes : int
         Budget of box evaluations of the branch and bound, per condition.
     refine : bool, optional
@@ -503,7 +503,7 @@ def check_closed_loop(model, stiffness, gamma, box, *, t_span, lambda_dot: bool 
         mu = V.scalar("mu", mu, positive=True)
     max_configs = (2000 if n <= 3 else 64) if max_configs is None else \
         V.positive_int("max_configs", max_configs)
-    n_time = V.positive_int("n_time", n_time, minimum=2)
+    n_time = (400 if n <= 3 else 64) if n_time is None else V.positive_int("n_time", n_time, minimum=2)
     max_boxes = V.positive_int("max_boxes", max_boxes)
     refine = (n <= 3) if refine is None else bool(refine)
     c = 0 if lambda_dot else 1
@@ -546,8 +546,8 @@ def check_closed_loop(model, stiffness, gamma, box, *, t_span, lambda_dot: bool 
         pb.mu = float(mu)
     vn = len(pb.W)
     conds = []
-    names = {k: LOOP_KEYS[k][0].format(variant=f" ({'exact, with Lambda' + chr(39) + ' e' if c == 0 else '(31)-(32), without Lambda' + chr(39) + ' e'})")
-             for k in conditions}
+    vtxt = " (exact, with Lambda' e)" if c == 0 else " ((31)-(32), no Lambda' e)"
+    names = {k: LOOP_KEYS[k][0].format(variant=vtxt) for k in conditions}
     for key in conditions:
         f, sc = pb.margins(key, Kt, M, Cl, dM)  # (T, Q, V)
         flat = int(np.argmin(f))

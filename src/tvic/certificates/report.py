@@ -92,18 +92,45 @@ class CertificateReport:
         return "\n".join(out)
 
 
-def plot_margins(report_or_certs, path, *, title: str | None = None) -> Path:
-    """Plot every margin over time (one panel per condition) and save it to ``path``.
+def _panels(label, cert):
+    """(title, units, t, values) per time-dependent condition of a certificate."""
+    out = []
+    conds = getattr(cert, "conditions", None)
+    if conds is not None:
+        for c in conds:
+            t = np.asarray(c.t, float)
+            if t.size > 1:
+                title = f"{label}: {c.name}" if label else c.name
+                if not c.gate:
+                    title += "  [shown, not deciding]"
+                out.append((title, c.units, t, np.asarray(c.values, float)))
+        return out
+    if hasattr(cert, "series"):
+        for name, t, v in cert.series():
+            if np.asarray(t).size > 1:
+                out.append((f"{label}: {name}" if label else name, "", np.asarray(t, float),
+                            np.asarray(v, float)))
+    return out
+
+
+def plot_margins(report_or_certs, path, *, title: str | None = None, labels=None) -> Path:
+    """Plot every margin over time, **one panel per condition** (each in its own units), and
+    save it to ``path``.
 
     Positive margins hold; the zero line is drawn, violations are shaded and the worst
-    point is marked. matplotlib is imported here (the Agg canvas, no pyplot: the user's
-    backend is not touched). The format follows the suffix of ``path`` (png, pdf, svg).
+    point is marked; the legend sits to the right of each panel (never over a curve).
+    Conditions whose margin mixes units (the exact rate matrix of a configuration-dependent
+    loop, rows of e and e') are listed in a footnote instead of drawn. Sampled per-time
+    minima of box checks are drawn too. matplotlib is imported here (the Agg canvas, no
+    pyplot: the user's backend is not touched). The format follows the suffix of ``path``.
 
     Parameters
     ----------
     report_or_certs : CertificateReport, a certificate, or a list of certificates
     path : str or Path
     title : str, optional
+    labels : list of str, optional
+        A label per certificate (with a list).
 
     Returns
     -------
@@ -115,46 +142,57 @@ def plot_margins(report_or_certs, path, *, title: str | None = None) -> Path:
     except ImportError as exc:  # pragma: no cover - matplotlib is a dependency
         raise MissingDependencyError("plot_margins needs matplotlib (pip install matplotlib)") from exc
     if isinstance(report_or_certs, CertificateReport):
-        rep = report_or_certs
+        items = list(report_or_certs.certificates)
     elif _is_cert(report_or_certs):
-        rep = CertificateReport.of(report_or_certs)
+        items = [("", report_or_certs)]
     elif isinstance(report_or_certs, (list, tuple)):
-        rep = CertificateReport.of(*report_or_certs)
+        for i, c in enumerate(report_or_certs):
+            if not _is_cert(c):
+                raise ValidationError(f"report_or_certs[{i}]", "a certificate", c)
+        lbs = [""] * len(report_or_certs) if labels is None else [str(x) for x in labels]
+        if len(lbs) != len(report_or_certs):
+            raise ValidationError("labels", f"{len(report_or_certs)} labels", len(lbs))
+        items = list(zip(lbs, report_or_certs))
     else:
         raise ValidationError("report_or_certs", "a CertificateReport or certificates", report_or_certs)
-    series = [(n, np.asarray(t, float), np.asarray(v, float)) for n, t, v in rep.series()
-              if np.asarray(t).size > 1]
+    panels, mixed = [], []
+    for label, c in items:
+        for p in _panels(label, c):
+            (mixed if p[1] == "mixed" else panels).append(p)
     path = Path(path)
     if str(path) == "" or path.is_dir():
         raise ValidationError("path", "a file path (e.g. margins.png)", str(path))
     path.parent.mkdir(parents=True, exist_ok=True)
-    k = max(1, len(series))
-    fig = Figure(figsize=(8.0, 2.2 * k + 0.6), constrained_layout=True)
+    k = max(1, len(panels))
+    fig = Figure(figsize=(10.0, 1.9 * k + 0.9), constrained_layout=True)
     FigureCanvasAgg(fig)
     axes = fig.subplots(k, 1, sharex=True, squeeze=False)[:, 0]
-    if not series:
+    if not panels:
         axes[0].text(0.5, 0.5, "no time-dependent margins", ha="center", va="center",
                      transform=axes[0].transAxes)
-    for ax, (name, t, v) in zip(axes, series):
+    for ax, (name, units, t, v) in zip(axes, panels):
         order = np.argsort(t, kind="stable")
         t, v = t[order], v[order]
-        ax.plot(t, v, lw=1.0, color="C0")
-        ax.axhline(0.0, color="k", lw=0.8)
-        neg = np.where(np.isfinite(v), v, np.inf) <= 0
-        if np.any(neg):
-            ax.fill_between(t, np.minimum(np.nan_to_num(v, nan=0.0), 0.0), 0.0, where=neg,
-                            color="C3", alpha=0.3, lw=0, label="violated")
         fin = np.isfinite(v)
+        ax.plot(t[fin], v[fin], lw=1.0, color="C0", label="margin")
+        ax.axhline(0.0, color="k", lw=0.8)
+        neg = fin & (v <= 0)
+        if np.any(neg):
+            ax.fill_between(t, np.where(neg, v, 0.0), 0.0, where=neg, color="C3", alpha=0.35,
+                            lw=0, label=f"violated ({100 * np.mean(neg):.1f}% of samples)")
         if np.any(fin):
             i = int(np.argmin(np.where(fin, v, np.inf)))
             ax.plot([t[i]], [v[i]], "o", color="C3" if v[i] <= 0 else "C2", ms=4,
                     label=f"worst {v[i]:.4g} at {t[i]:.4g} s")
-            ax.legend(loc="best", fontsize=7)
-        ax.set_ylabel("margin", fontsize=8)
-        ax.set_title(name, fontsize=9)
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, frameon=False)
+        ax.set_ylabel(f"[{units}]" if units else "margin", fontsize=8)
+        ax.set_title(name, fontsize=8, loc="left")
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("t [s]")
-    if title:
-        fig.suptitle(title)
-    fig.savefig(path, dpi=120)
+    sup = title or ""
+    if mixed:
+        sup += ("\n" if sup else "") + "not drawn (mixed units, sign only): " + "; ".join(m[0] for m in mixed)
+    if sup:
+        fig.suptitle(sup, fontsize=9)
+    fig.savefig(path, dpi=110)
     return path
