@@ -42,6 +42,21 @@ MRAC (Theorems 1 and 2):
     The same for any target with ``H = M(q)`` or the damping (32) (the model-based law of
     Remark 5 and the paper's comparison controller).
 
+The MRAC closed loop as it is, over a box (:mod:`tvic.certificates.closed_loop`; proofs in
+docs/certificates.md section 10):
+
+``check_closed_loop(model, stiffness, gamma, box, *, t_span, lambda_dot=True, rho=None, mu=None, conditions=("loop", "kd")) -> LoopCertificate``
+    ``S = K/gamma - X(q, q') > 0`` (``V = |M e' + gamma e|^2/2 + mu |e|^2/2`` decreases along
+    the loop at ``rho~ = 0``; K' does not enter) and Theorem 1's ``sym K_D > 0``, each as a
+    sampled first pass (``gate=False``) and a rigorous branch and bound over (t, q) boxes
+    with enclosures of M(q), dM/dq (:func:`mass_enclosure`, exact trigonometric expansion
+    for revolute chains).
+``suggest_mrac(model, stiffness, gamma, box, *, t_span, ...) -> Suggestion``
+    Range of gamma, largest stiffness ratio, speed factor; a repaired schedule, re-checked.
+``stiffness_map(model, gamma, box, *, joints, k_range, fixed, ...) -> StiffnessMap``, ``plot_stiffness_map``
+    The region of constant diagonal stiffness the certificates accept (2-D slices).
+``mrac_gates(controller, plant)``: which rows decide for an MRAC controller, and why.
+
 One call for ``tvic check``:
 
 ``certify(controller, task, *, t_span, result=None, box=None, alpha=None) -> CertificateReport``
@@ -76,7 +91,10 @@ model interface: they are sampled, and the rows say ``certified=False``.
 from .mrac import (ConfigurationBox, MracCertificate, StabilityWarning, check_mrac,
                    check_mrac_controller, check_theorem2_loop, check_varying_loop,
                    warn_theorem1)
-from .certify import certify
+from .certify import certify, mrac_gates
+from .closed_loop import LoopCertificate, check_closed_loop, informational, loop_matrices
+from .enclosure import BoxBounds, EnclosureError, MassEnclosure, mass_enclosure, trig_degrees
+from .safe import StiffnessMap, Suggestion, plot_stiffness_map, stiffness_map, suggest_mrac
 from .monitor import Episode, MonitorReport, lyapunov_monitor
 from .report import CertificateReport, plot_margins
 from ._base import ConditionResult, Row
@@ -87,7 +105,10 @@ from .schedule import (AlphaInterval, MinimalDamping, RateRepair, ScheduleCertif
 __all__ = [
     "check_schedule", "alpha_interval", "simple_damping", "minimal_damping", "repair_rate",
     "check_mrac", "check_mrac_controller", "warn_theorem1", "check_theorem2_loop",
-    "check_varying_loop", "certify",
+    "check_varying_loop", "certify", "mrac_gates",
+    "check_closed_loop", "loop_matrices", "informational", "LoopCertificate",
+    "suggest_mrac", "Suggestion", "stiffness_map", "StiffnessMap", "plot_stiffness_map",
+    "mass_enclosure", "MassEnclosure", "BoxBounds", "EnclosureError", "trig_degrees",
     "lyapunov_monitor", "CertificateReport", "plot_margins",
     "ScheduleCertificate", "AlphaInterval", "MinimalDamping", "RateRepair", "MracCertificate",
     "ConfigurationBox", "MonitorReport", "Episode", "ConditionResult", "Row", "StabilityWarning",

@@ -579,8 +579,13 @@ def check_closed_loop(model, stiffness, gamma, box, *, t_span, lambda_dot: bool 
                                          "derivative bound", where=where))
             continue
         pb.shift = 0.0
-        r = _bnb(pb, key, n_t0=n_t0, max_boxes=max_boxes, refine=refine and key == "kd",
-                 rtol=rtol)
+        if st == "fail":  # a violation at a concrete (t, q, q') is already exhibited
+            r = {"best": float(f.flat[flat]), "t_best": float(ts[it]), "q_best": Q[iq],
+                 "v_best": pb.W[iv], "lower": -np.inf, "status": "fail", "evals": 0,
+                 "complete": True}
+        else:
+            r = _bnb(pb, key, n_t0=n_t0, max_boxes=max_boxes, refine=refine and key == "kd",
+                     rtol=rtol)
         if key == "loop":
             r["lower"] = 0.0
             if r["status"] == "pass" and refine:
