@@ -645,8 +645,13 @@ def test_certify_dispatches_per_controller(paper):
 
     rep = certify(paper.mrac(), paper.task, t_span=(0, 2), n_samples=2001)
     names = [r.name for r in rep.rows]
-    assert any(n.startswith("Theorem 1 along q_d: K_D") for n in names)
-    assert any(n.startswith("Lemma 1 for the loop (31)-(32)") for n in names)
+    assert any(n.startswith("Theorem 1 along q_d (sampled): K_D") for n in names)
+    assert any(n.startswith("Lemma 1 as stated, for (31)-(32)") for n in names)
+    # Lemma 1 as stated does not decide (D of (32) is not symmetric); Theorem 1 over the box
+    # does (the controller adapts) and fails for the paper's K(t)
+    assert all(not r.gate for r in rep.rows if r.name.startswith("Lemma 1 as stated"))
+    kd = [r for r in rep.rows if r.name.startswith("MRAC over the box: Theorem 1") and r.gate]
+    assert kd and kd[0].status == "fail" and kd[0].margin < 0
     assert not rep.passed
     # model-based law with constant H = I, D = 4 I, K = 5 + 3 sin 2t on both joints:
     # (3) holds for alpha in (0.75, 4) (hand: see test_alpha_interval_scalar_hand_case with H = 1)
