@@ -598,6 +598,8 @@ def check_closed_loop(model, stiffness, gamma, box, *, t_span, lambda_dot: bool 
                         r["lower"] = pb.shift
                         break
                 pb.shift = 0.0
+        if key == "kd" and r["status"] == "pass" and not r["lower"] > 0:
+            r["lower"] = 0.0  # the sign is certified (Jacobi-scaled), the unscaled bound is not
         if f.flat[flat] < r["best"]:  # the samples are points of the box too
             r.update(best=float(f.flat[flat]), t_best=float(ts[it]), q_best=Q[iq], v_best=pb.W[iv])
             if st == "fail":

@@ -500,6 +500,11 @@ def plot_stiffness_map(smap: StiffnessMap, path, *, title: str | None = None):
         if bnd is not None and bnd.size:
             ax.plot(bnd[:, 0], bnd[:, 1], ".", color="k", ms=2.5, label="boundary (bisection)")
             ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), fontsize=7, frameon=False)
+        if any(names.get(v["condition"]) == name for v in smap.verified):
+            ax.plot([], [], "o", mfc="none", color="g", label="verified pass (inside)")
+            ax.plot([], [], "x", color="r", label="verified fail (outside)")
+            ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), fontsize=7, frameon=False,
+                      ncol=3)
         for v in smap.verified:
             if names.get(v["condition"]) == name:
                 ax.plot(*v["inside"], "o", mfc="none", color="g" if v["inside_status"] == "pass" else "m", ms=5)
