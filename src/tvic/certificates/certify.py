@@ -120,10 +120,10 @@ def certify(controller, task, *, t_span, result=None, box: ConfigurationBox | No
         rho = controller.gain_rho if controller.gain_rho is not None else model.parameters()
         if box is None:
             box = ConfigurationBox.around(task, t_span, q_margin=0.05, dq_margin=0.2)
+        on = {k for k in ("loop", "kd") if gates[k]}
         loop = check_closed_loop(model, task.stiffness, controller.gamma, box, t_span=t_span,
                                  lambda_dot=controller.include_lambda_dot, rho=rho,
-                                 max_boxes=max_boxes)
-        on = {k for k in ("loop", "kd") if gates[k]}
+                                 max_boxes=max_boxes, rigorous=tuple(on))
         loop = _gated(loop, on, {"loop", "kd"} - on)
         loop = replace(loop, notes=loop.notes + (gates["why"],))
         certs.append(loop)

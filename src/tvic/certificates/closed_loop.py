@@ -435,7 +435,7 @@ def _sample_times(pb: _Problem, n_time: int):
 def check_closed_loop(model, stiffness, gamma, box, *, t_span, lambda_dot: bool = True,
                       rho=None, mu=None, conditions=("loop", "kd"), max_configs: int | None = None,
                       n_time: int | None = None, max_boxes: int = 4000, refine: bool | None = None,
-                      rtol: float = 1e-3, n_t0: int = 8) -> LoopCertificate:
+                      rtol: float = 1e-3, n_t0: int = 8, rigorous=None) -> LoopCertificate:
     r"""Certify the MRAC closed loop (exact parameters) and Theorem 1's assumption over a box.
 
     Parameters
@@ -472,6 +472,9 @@ def check_closed_loop(model, stiffness, gamma, box, *, t_span, lambda_dot: bool 
     rtol : float
     n_t0 : int
         Initial time intervals per smooth piece.
+    rigorous : sequence of str, optional
+        Conditions that get the rigorous branch and bound (default all of ``conditions``);
+        the others only have their sampled row.
 
     Returns
     -------
@@ -566,6 +569,8 @@ def check_closed_loop(model, stiffness, gamma, box, *, t_span, lambda_dot: bool 
                                      float(f.flat[flat]), -np.inf, float(ts[it]), st == "fail",
                                      LOOP_KEYS[key][1], note, ts, per_t, where, gate=False))
         # ---- rigorous pass
+        if rigorous is not None and key not in rigorous:
+            continue
         if pb.enc is None:
             conds.append(ConditionResult(key, names[key], "unknown" if st == "pass" else "fail",
                                          float(f.flat[flat]), -np.inf, float(ts[it]), st == "fail",
