@@ -380,3 +380,42 @@ def test_cli_panda_scenario_passes_and_fails(tmp_path):
     doc = json.loads((tmp_path / "f" / "certificate.json").read_text())
     loop = [c for c in doc["controllers"]["mrac (over the box)"]["conditions"] if c["key"] == "loop"][0]
     assert loop["status"] == "fail" and loop["certified"]
+
+
+# ---------------------------------------------------------------------------- validation
+from hypothesis import HealthCheck, assume, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from tvic.errors import ValidationError  # noqa: E402
+
+_BOX = ConfigurationBox([0.2, -1.0], [0.4, -0.5], [-1, -1], [1, 1])
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(gamma=st.floats(allow_nan=True, allow_infinity=True, width=64),
+       t1=st.floats(allow_nan=True, allow_infinity=True, width=64))
+def test_hypothesis_check_closed_loop_validates(arm, gamma, t1):
+    assume(not (np.isfinite(gamma) and gamma > 0 and np.isfinite(t1) and t1 > 0))
+    with pytest.raises(ValidationError):
+        check_closed_loop(arm, np.eye(2), gamma, _BOX, t_span=(0.0, t1), max_boxes=1)
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(i=st.integers(-3, 4), j=st.integers(-3, 4), lo=st.floats(-10, 10), hi=st.floats(-10, 10))
+def test_hypothesis_stiffness_map_validates(arm, i, j, lo, hi):
+    assume(not (0 <= i < 2 and 0 <= j < 2 and i != j and 0 < lo < hi))
+    with pytest.raises(ValidationError):
+        stiffness_map(arm, 1.0, _BOX, joints=(i, j), k_range=(lo, hi), n_grid=3)
+
+
+def test_box_and_conditions_are_validated(arm):
+    with pytest.raises(ValidationError):
+        check_closed_loop(arm, np.eye(2), 1.0, "box", t_span=(0, 1))
+    with pytest.raises(ValidationError):
+        check_closed_loop(arm, np.eye(2), 1.0, _BOX, t_span=(0, 1), conditions=("3a",))
+    with pytest.raises(ValidationError):
+        check_closed_loop(arm, np.eye(3), 1.0, _BOX, t_span=(0, 1))
+    with pytest.raises(ValidationError):
+        ConfigurationBox([0.0], [1.0], [-1.0], [1.0]).around(None, (0, 1))
+    with pytest.raises(ValidationError):
+        suggest_mrac(arm, np.eye(2), 1.0, _BOX, t_span=(0, 1), safety=1.5)

@@ -117,8 +117,11 @@ class ConfigurationBox:
         dq_scale : float
             Factor on the largest desired speed (>= 0).
         """
+        from ..controllers import ImpedanceTask
         from .schedule import _span
 
+        if not isinstance(task, ImpedanceTask):
+            raise ValidationError("task", "an ImpedanceTask", task)
         t0, t1 = _span(t_span)
         n = task.n_dof
         qm = np.broadcast_to(V.array("q_margin", np.atleast_1d(q_margin), (None,)), (n,)) \
