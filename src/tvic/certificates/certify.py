@@ -45,7 +45,9 @@ def mrac_gates(controller, plant=None) -> dict:
         return {"loop": True, "kd": True, "why": why}
     if same:
         return {"loop": True, "kd": False, "why": "gains from the plant's parameters, no "
-                "adaptation: the closed-loop certificate decides (Theorem 1's K_D is shown)"}
+                "adaptation: the closed-loop certificate decides (Theorem 1's K_D is shown); "
+                "it covers rho_hat = rho: a frozen wrong estimate adds the constant input "
+                "Y rho~, which it does not cover"}
     return {"loop": False, "kd": True, "why": "gains from a model other than the plant: the loop "
             "is not (31)-(32); Theorem 1's assumption (K_D > 0 over the box) decides"}
 
