@@ -69,7 +69,17 @@ class _Samples:
             self.Kt = np.stack([K.eval(pb.segs[p], [t], 0)[0] for t, p in zip(ts, tp)])
 
     def X0(self, c, mup, scale=1.0):
-        """Loop's X with mu = mu' gamma (free of gamma), velocities times ``scale``: (Q, V, n, n)."""
+        """Loop's X with mu = mu' gamma (free of gamma), velocities times ``scale``: (Q, V, n, n)
+        (cached: it does not depend on the stiffness)."""
+        key = (c, float(mup), float(scale))
+        cache = self.__dict__.setdefault("_x0", {})
+        if key not in cache:
+            if len(cache) > 8:
+                cache.clear()
+            cache[key] = self._X0(c, mup, scale)
+        return cache[key]
+
+    def _X0(self, c, mup, scale):
         Md = scale * self.Md
         G = self.G[:, None]
         P = Md @ G
@@ -440,7 +450,7 @@ def stiffness_map(model, gamma, box, *, joints=(0, 1), k_range=(1.0, 1000.0), fi
                     if (f0 > 0) != (f1 > 0):
                         x0, x1 = np.array([a0, b0]), np.array([a1, b1])
                         g0 = f0
-                        for _ in range(40):
+                        for _ in range(24):  # 2^-24 of a grid cell
                             xm = 0.5 * (x0 + x1)
                             gm = _const_margin(smp, key, kvec(*xm), gamma, c, mup)
                             if (gm > 0) == (g0 > 0):
