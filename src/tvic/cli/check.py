@@ -149,7 +149,7 @@ def check(
     suggest: bool = typer.Option(False, "--suggest", help="Print what would make the MRAC "
                                  "conditions pass and write repaired.toml."),
     map_: bool = typer.Option(False, "--map", help="Draw the safe constant-stiffness map "
-                              "(stiffness_map_<label>.png and .json) for each MRAC controller."),
+                              "(stiffness_map_LABEL.png and .json, LABEL the controller's) for each MRAC controller."),
     map_joints: str = typer.Option("1,2", "--map-joints", help="The two joints (1-based) of "
                                    "the map's slice."),
     map_verify: int = typer.Option(0, "--map-verify", min=0, help="Boundary points of the map "
