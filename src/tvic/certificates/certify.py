@@ -52,6 +52,13 @@ def mrac_gates(controller, plant=None) -> dict:
             "is not (31)-(32); Theorem 1's assumption (K_D > 0 over the box) decides"}
 
 
+def _along(task, t_span, n, m: int = 32):
+    """Configurations of the desired motion at ``m`` times (for the sampled first pass)."""
+    t0, t1 = float(t_span[0]), float(t_span[1])
+    return np.stack([np.asarray(task.trajectory(float(t)), float).reshape(n)
+                     for t in np.linspace(t0, t1, m)])
+
+
 def _gated(cert, keys_on: set, keys_off: set):
     conds = []
     for c in cert.conditions:
@@ -125,7 +132,8 @@ def certify(controller, task, *, t_span, result=None, box: ConfigurationBox | No
         on = {k for k in ("loop", "kd") if gates[k]}
         loop = check_closed_loop(model, task.stiffness, controller.gamma, box, t_span=t_span,
                                  lambda_dot=controller.include_lambda_dot, rho=rho,
-                                 max_boxes=max_boxes, rigorous=tuple(on))
+                                 max_boxes=max_boxes, rigorous=tuple(on),
+                                 extra_configs=_along(task, t_span, model.n_dof))
         loop = _gated(loop, on, {"loop", "kd"} - on)
         loop = replace(loop, notes=loop.notes + (gates["why"],))
         certs.append(loop)

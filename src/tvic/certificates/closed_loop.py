@@ -435,7 +435,8 @@ def _sample_times(pb: _Problem, n_time: int):
 def check_closed_loop(model, stiffness, gamma, box, *, t_span, lambda_dot: bool = True,
                       rho=None, mu=None, conditions=("loop", "kd"), max_configs: int | None = None,
                       n_time: int | None = None, max_boxes: int = 4000, refine: bool | None = None,
-                      rtol: float = 1e-3, n_t0: int = 8, rigorous=None) -> LoopCertificate:
+                      rtol: float = 1e-3, n_t0: int = 8, rigorous=None,
+                      extra_configs=None) -> LoopCertificate:
     r"""Certify the MRAC closed loop (exact parameters) and Theorem 1's assumption over a box.
 
     Parameters
@@ -475,6 +476,8 @@ def check_closed_loop(model, stiffness, gamma, box, *, t_span, lambda_dot: bool 
     rigorous : sequence of str, optional
         Conditions that get the rigorous branch and bound (default all of ``conditions``);
         the others only have their sampled row.
+    extra_configs : array (m, n), optional
+        More configurations for the sampled pass (e.g. along ``q_d(t)``), clipped to the box.
 
     Returns
     -------
@@ -515,6 +518,10 @@ def check_closed_loop(model, stiffness, gamma, box, *, t_span, lambda_dot: bool 
 
     # ---- sampled pass
     Q, how = _sample_configs(box, max_configs)
+    if extra_configs is not None:
+        ex = V.array("extra_configs", extra_configs, (None, n))
+        Q = np.vstack([Q, np.clip(ex, box.q_lo, box.q_hi)])
+        how += f", plus {ex.shape[0]} given configurations"
     M, Cl, dM = pb.dynamics(Q)
     lamM = np.linalg.eigvalsh(M)[:, 0]
     if not np.all(lamM > 0):
