@@ -1,9 +1,16 @@
 """Speed of the paper scenario (20 s, 20,000 RK4 steps at 1 kHz, controller at every stage).
 
-Runs tvic's compiled loop and, side by side, a straightforward per-step numpy loop of the
-same closed loop (MRAC law (10)-(11), Theorem 2 gains (27) with the Lambda' term, RK4), checks
-that both give the same trajectory, and prints simulated steps per second and the ratio.
-The naive loop is the reference for the ratio only; it is not part of tvic.
+Runs, side by side over the same full 20 s:
+
+1. tvic's engine, every signal logged at every step (the paper's run);
+2. the same engine with the chain on (1 kHz sampled control, noise on q and dq, a delay of
+   one period, saturation and a 1000 Nm/s rate limit);
+3. a straightforward per-step numpy loop of the same closed loop (MRAC law (10)-(11),
+   Theorem 2 gains (27) with the Lambda' term, RK4), checked against 1.;
+4. scipy's solve_ivp (RK45, rtol 1e-6) on the naive right-hand side, reported as
+   equivalent 1 kHz steps per second.
+
+The naive loops are references for the ratios only; they are not part of tvic.
 
 Usage: python benchmarks/bench_paper2r.py [--repeat N] [--naive-horizon S]
 Last line: steps_per_s=<N> ratio_vs_naive=<R>
@@ -18,8 +25,9 @@ import numpy as np
 from tvic.paper import paper_scenario
 
 
-def naive_run(horizon: float, dt: float = 1e-3):
-    """Per-step numpy implementation of the paper scenario (independent of tvic's code)."""
+def naive_rhs():
+    """The paper's closed loop as a per-step numpy function ``f(t, x)`` (independent of
+    tvic's code)."""
     r1, r2, r3 = 1.5, 0.64, 0.4
     gamma, Ginv = 0.04, np.eye(3) / 80.0
 
@@ -64,6 +72,12 @@ def naive_run(horizon: float, dt: float = 1e-3):
         ddq = np.linalg.solve(M, tau + te - C @ dq)
         return np.concatenate([dq, ddq, -Ginv @ Yr.T @ s])
 
+    return f
+
+
+def naive_run(horizon: float, dt: float = 1e-3):
+    """Textbook RK4 of :func:`naive_rhs` on the grid k dt."""
+    f = naive_rhs()
     n = int(round(horizon / dt))
     x = np.concatenate([[np.pi / 4, -np.pi / 4], [0.0, 0.0], np.zeros(3)])
     out = np.empty((n + 1, 7))
@@ -80,35 +94,61 @@ def naive_run(horizon: float, dt: float = 1e-3):
 
 
 def main():
+    from scipy.integrate import solve_ivp
+
+    from tvic.simulation import Chain
+    from tvic.simulation.chain import Delay, GaussianNoise, RateLimit, Saturation
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeat", type=int, default=7)
-    ap.add_argument("--naive-horizon", type=float, default=2.0,
-                    help="seconds simulated by the (slow) naive loop")
+    ap.add_argument("--repeat", type=int, default=15)
+    ap.add_argument("--naive-horizon", type=float, default=20.0,
+                    help="seconds simulated by the (slow) naive loop (default: the full run)")
     args = ap.parse_args()
     sc = paper_scenario()
     ctrl = sc.mrac()
+    chain = Chain((GaussianNoise(1e-4, 1e-3, seed=0), Delay(1), RateLimit(1000.0),
+                   Saturation(2000.0)))
     t0 = time.perf_counter()
     res = sc.run(ctrl)  # compiles, or loads the cache
     first = time.perf_counter() - t0
-    times = []
-    for _ in range(args.repeat):
-        t0 = time.perf_counter()
-        res = sc.run(ctrl)
-        times.append(time.perf_counter() - t0)
+    sc.run(ctrl, control="sampled", control_period=1e-3, chain=chain, horizon=0.01)
+
+    def timed(**kw):
+        times = []
+        for _ in range(args.repeat):
+            t0 = time.perf_counter()
+            r = sc.run(ctrl, **kw)
+            times.append(time.perf_counter() - t0)
+        return r, float(np.median(times)), min(times)
+
+    res, med, best = timed()
+    resc, medc, bestc = timed(control="sampled", control_period=1e-3, chain=chain)
+    assert res.ok and resc.ok, (res.message, resc.message)
     n_steps = res.meta["n_steps"]
-    best, med = min(times), float(np.median(times))
-    fast = n_steps / med
+    fast, fast_chain = n_steps / med, n_steps / medc
     t0 = time.perf_counter()
     naive = naive_run(args.naive_horizon)
     tn = time.perf_counter() - t0
     n_naive = naive.shape[0] - 1
     slow = n_naive / tn
     dev = np.abs(naive[:, :2] - res.q[: n_naive + 1]).max()
+    f = naive_rhs()
+    x0 = np.concatenate([[np.pi / 4, -np.pi / 4], [0.0, 0.0], np.zeros(3)])
+    t0 = time.perf_counter()
+    sol = solve_ivp(f, (0.0, 20.0), x0, method="RK45", rtol=1e-6, atol=1e-9)
+    ts = time.perf_counter() - t0
     print(f"first call (compile or cache load): {first:.2f} s")
-    print(f"tvic compiled loop: {n_steps} steps, median {med * 1e3:.1f} ms, best {best * 1e3:.1f} ms "
-          f"over {args.repeat} runs -> {fast:,.0f} steps/s (each step: 4 controller evaluations)")
-    print(f"naive numpy loop:   {n_naive} steps in {tn:.2f} s -> {slow:,.0f} steps/s")
-    print(f"max |q_tvic - q_naive| over the naive horizon: {dev:.2e} rad")
+    print(f"1. tvic engine, paper run:      {n_steps} steps, median {med * 1e3:.1f} ms, best "
+          f"{best * 1e3:.1f} ms over {args.repeat} runs -> {fast:,.0f} steps/s "
+          "(4 controller evaluations per step, every signal logged)")
+    print(f"2. tvic engine, chain on:       median {medc * 1e3:.1f} ms, best {bestc * 1e3:.1f} ms "
+          f"-> {fast_chain:,.0f} steps/s (sampled at 1 kHz: noise, delay, rate limit, saturation)")
+    print(f"3. naive numpy RK4 loop:        {n_naive} steps in {tn:.2f} s -> {slow:,.0f} steps/s "
+          f"(max |q_tvic - q_naive| = {dev:.2e} rad)")
+    print(f"4. scipy solve_ivp RK45 1e-6:   20 s in {ts:.2f} s ({sol.nfev} evaluations) -> "
+          f"{20000 / ts:,.0f} equivalent steps/s")
+    print(f"ratios: tvic / naive = {fast / slow:.1f}, tvic / scipy = {fast * ts / 20000:.1f}, "
+          f"chain on / naive = {fast_chain / slow:.1f}")
     print(f"steps_per_s={fast:.0f} ratio_vs_naive={fast / slow:.1f}")
 
 

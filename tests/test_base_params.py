@@ -145,7 +145,7 @@ def test_mrac_adapts_in_the_base_set(panda):
     task = ImpedanceTask(Sinusoid(q0, 0.1, np.pi), 200.0 * np.eye(7))
     ctrl = MRAC(bm, gamma=2.0, Gamma=200.0, gain_rho=bm.parameters())
     dq0 = task.reference(0.0).dqd
-    res = simulate(bm, ctrl, task, horizon=0.2, rho0=bm.parameters(), dq0=dq0, backend="python")
+    res = simulate(bm, ctrl, task, horizon=0.2, rho0=bm.parameters(), dq0=dq0)
     assert res.ok and res.signals["rho_hat"].shape == (201, bm.n_params)
     # started on the trajectory (s(0) = 0) with the true base parameters: the base-set
     # regressor compensates the dynamics exactly, so e and s stay at rounding level and

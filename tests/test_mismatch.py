@@ -153,7 +153,7 @@ def test_payload_picked_up_mid_run(panda):
 
     task = ImpedanceTask(Constant(Q_READY), 300.0 * np.eye(7))
     ctrl = MRAC(panda, gamma=2.0, Gamma=1e3, gain_rho=panda.parameters(), adapt=False)
-    res = simulate(panda, ctrl, task, horizon=0.2, rho0=panda.parameters(), backend="python",
+    res = simulate(panda, ctrl, task, horizon=0.2, rho0=panda.parameters(),
                    plant_params=payload_schedule(panda, 2.0, 0.1))
     assert res.ok
     t, e = res.signals["t"], res.signals["e"]

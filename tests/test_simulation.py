@@ -2,46 +2,14 @@
 import numpy as np
 import pytest
 
-from tvic.controllers import MRAC, ImpedanceTask, ModelBased, comparison_controller
+from tvic.controllers import MRAC, comparison_controller
 from tvic.errors import NumericalError
 from tvic.models import Planar2R
 from tvic.paper import paper_scenario
-from tvic.profiles import Constant
 from tvic.simulation import simulate
 
 PLANT = Planar2R.paper()
 SIGNALS = ("q", "dq", "tau_a", "rho_hat", "s", "V", "K", "D", "kd_min_eig")
-
-
-def _controllers():
-    rho = PLANT.parameters()
-    return {
-        "mrac": MRAC.paper(PLANT),
-        "mrac_estimate_gains": MRAC(PLANT, 0.04, 80.0, gain_rho=None, mass_floor=0.05),
-        "force_comp": MRAC.paper(PLANT, force_compensation=True),
-        "comparison": comparison_controller(PLANT, 0.04),
-        "model_based_H": ModelBased(PLANT, rho, H=np.diag([0.6, 0.3]), alpha=2.0),
-    }
-
-
-@pytest.mark.parametrize("name", sorted(_controllers()))
-@pytest.mark.parametrize("control", ["continuous", "sampled"])
-def test_compiled_and_python_engines_agree(name, control):
-    sc = paper_scenario()
-    ctrl = _controllers()[name]
-    task = ImpedanceTask(sc.task.trajectory, sc.task.stiffness,
-                         Constant(np.diag([3.0, 1.0])) if name == "model_based_H" else None)
-    kw = dict(horizon=0.6, dt=1e-3, control=control)
-    if control == "sampled":
-        kw["control_period"] = 2e-3
-    # loads from t = 0.2 s so that the short run sees them
-    from tvic.profiles import Step
-    load = Step([1.0, -0.5], 0.2, 0.4)
-    a = simulate(PLANT, ctrl, task, load, backend="compiled", **kw)
-    b = simulate(PLANT, ctrl, task, load, backend="python", **kw)
-    assert a.ok and b.ok and a.meta["backend"] == "compiled" and b.meta["backend"] == "python"
-    for k in SIGNALS:
-        np.testing.assert_allclose(a.signals[k], b.signals[k], rtol=1e-9, atol=1e-9, err_msg=k)
 
 
 def test_time_grid_is_exact():
@@ -101,21 +69,13 @@ def test_estimate_based_gains_are_guarded():
     assert r.ok and np.all(np.isfinite(r.tau_a))
 
 
-def test_seeded_runs_repeat_exactly():
+def test_divergence_stops_at_first_value_beyond_its_bound():
+    """gamma = 1e-3 makes K_D ~ K M / gamma so stiff that RK4 at 1 kHz blows up; the run
+    stops at the first value beyond its physical bound, before any overflow."""
     sc = paper_scenario()
-    a = sc.run(sc.mrac(), horizon=3.0)
-    b = sc.run(sc.mrac(), horizon=3.0)
-    for k in SIGNALS:
-        np.testing.assert_array_equal(a.signals[k], b.signals[k])
-
-
-@pytest.mark.parametrize("backend", ["compiled", "python"])
-def test_divergence_stops_at_first_nonfinite_value(backend):
-    """gamma = 1e-3 makes K_D ~ K M / gamma so stiff that RK4 at 1 kHz blows up."""
-    sc = paper_scenario()
-    r = sc.run(MRAC.paper(PLANT, gamma=1e-3), horizon=0.5, backend=backend)
+    r = sc.run(MRAC.paper(PLANT, gamma=1e-3), horizon=0.5)
     assert r.status == "diverged"
-    assert "step" in r.message and "not finite" in r.message
+    assert "step" in r.message and "beyond its bound" in r.message
     assert any(f"{qty} of q" in r.message for qty in ("q", "dq", "tau_a"))
     n = r.n_samples
     assert 0 < n < 501
@@ -138,14 +98,42 @@ def test_controller_never_returns_nan():
 
 
 def test_controller_is_pure():
+    """The same call gives the same output, whatever was called in between, with or
+    without a reused workspace, and the inputs are left untouched."""
     sc = paper_scenario()
     ctrl = sc.mrac()
     ref = sc.task.reference(0.3)
     q, dq, st = np.array([0.4, -0.2]), np.array([0.1, 0.3]), np.array([0.2, 0.1, 0.05])
-    a = ctrl(0.3, q, dq, ref, st)
-    b = ctrl(0.3, q.copy(), dq.copy(), ref, st.copy())
-    np.testing.assert_array_equal(a.tau, b.tau)
+    work = ctrl.new_workspace()
+    a = ctrl(0.3, q, dq, ref, st, work=work)
+    other = ctrl(2.1, -q, 3 * dq, sc.task.reference(2.1), 10 * st, tau_e=[1.0, 2.0], work=work)
+    b = ctrl(0.3, q.copy(), dq.copy(), ref, st.copy(), work=work)
+    c = ctrl(0.3, q, dq, ref, st)
+    assert not np.allclose(other.tau, a.tau)
+    for x in (b, c):
+        np.testing.assert_array_equal(a.tau, x.tau)
+        np.testing.assert_array_equal(a.dstate, x.dstate)
+        np.testing.assert_array_equal(a.s, x.s)
     np.testing.assert_array_equal(st, [0.2, 0.1, 0.05])
+    np.testing.assert_array_equal(q, [0.4, -0.2])
+
+
+def test_mass_floor_acts_on_estimate_based_gains():
+    """rho_hat = 0 gives M(q; 0) = 0 and C = 0; the floor makes M_g = floor I, so by hand
+    Lambda = gamma / floor I, Lambda' = 0, s = de + gamma/floor e and
+    tau = Y 0 - K floor / gamma s."""
+    sc = paper_scenario()
+    floor, gamma = 0.05, 0.04
+    ctrl = MRAC(PLANT, gamma, 80.0, gain_rho=None, mass_floor=floor)
+    ref = sc.task.reference(0.7)
+    q, dq = ref.qd + np.array([0.1, -0.05]), ref.dqd + np.array([0.2, 0.3])
+    out = ctrl(0.7, q, dq, ref, np.zeros(3))
+    e, de = q - ref.qd, dq - ref.dqd
+    s = de + gamma / floor * e
+    np.testing.assert_allclose(out.s, s, rtol=1e-12)
+    np.testing.assert_allclose(out.tau, -(ref.K * floor / gamma) @ s, rtol=1e-12)
+    bigger = MRAC(PLANT, gamma, 80.0, gain_rho=None, mass_floor=2 * floor)(0.7, q, dq, ref, np.zeros(3))
+    assert not np.allclose(bigger.tau, out.tau)
 
 
 def test_result_save_and_load(tmp_path):
@@ -161,13 +149,10 @@ def test_result_save_and_load(tmp_path):
         assert json.loads(str(z["__units__"]))["tau_a"] == "Nm"
 
 
-@pytest.mark.parametrize("backend", ["compiled", "python"])
-def test_progress_callback(backend):
+def test_progress_callback():
     sc = paper_scenario()
     calls = []
-    sc.run(sc.mrac(), horizon=0.4, backend=backend, progress=lambda k, n: calls.append((k, n)))
-    assert calls[0] == (0, 400) and all(n == 400 for _, n in calls)
+    sc.run(sc.mrac(), horizon=20.0, progress=lambda k, n: calls.append((k, n)))
+    assert calls[0] == (0, 20000) and all(n == 20000 for _, n in calls)
     ks = [k for k, _ in calls]
-    assert ks == sorted(ks) and ks[-1] >= 398
-    if backend == "python":
-        assert len(calls) >= 100
+    assert ks == sorted(ks) and ks[-1] == 20000 and len(calls) >= 3

@@ -49,7 +49,7 @@ def _run(panda, K, gain_rho, include_lambda_dot=True):
     ctrl = MRAC(panda, gamma=GAMMA, Gamma=1e4, gain_rho=gain_rho,
                 include_lambda_dot=include_lambda_dot)
     res = simulate(panda, ctrl, _task(K), horizon=1.0, dt=DT, q0=Q_READY + 0.05,
-                   rho0=panda.parameters(), backend="python")
+                   rho0=panda.parameters())
     assert res.ok, res.message
     S = res.signals
     assert np.abs(S["tau_e"]).max() == 0.0

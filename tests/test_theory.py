@@ -30,8 +30,8 @@ def _theorem1_residual(plant, ctrl, r, dt):
     return resid, est
 
 
-@pytest.mark.parametrize("backend,horizon", [("compiled", 2.0), ("python", 0.5)])
-def test_theorem1_identity(backend, horizon):
+@pytest.mark.parametrize("horizon", [0.5, 2.0])
+def test_theorem1_identity(horizon):
     """V' = -s^T K_D s exactly (tau_e = 0, smooth reference, exact q_r''), whatever the sign
     of K_D: the change of V equals minus the integral, to the quadrature error.
 
@@ -40,7 +40,7 @@ def test_theorem1_identity(backend, horizon):
     dt = 2.5e-4
     task = ImpedanceTask(SMOOTH, paper_stiffness())
     ctrl = MRAC.paper(PLANT)
-    r = simulate(PLANT, ctrl, task, horizon=horizon, dt=dt, backend=backend)
+    r = simulate(PLANT, ctrl, task, horizon=horizon, dt=dt)
     assert r.ok
     assert np.nanmin(r.kd_min_eig) < 0  # K_D indefinite on this run: the identity holds anyway
     resid, est = _theorem1_residual(PLANT, ctrl, r, dt)

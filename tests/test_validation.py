@@ -2,7 +2,7 @@
 was given (hypothesis-generated inputs)."""
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import assume, given, settings, strategies as st
 from hypothesis.extra import numpy as hnp
 
 from tvic.controllers import MRAC, ImpedanceTask, ModelBased
@@ -69,8 +69,7 @@ def test_dt_must_be_positive(dt):
 @given(st.floats(0.0001, 5.0))
 def test_horizon_must_be_whole_steps(h):
     n = round(h / 1e-3)
-    if abs(n * 1e-3 - h) <= 1e-9 * max(h, 1.0) and n >= 1:
-        return
+    assume(not (abs(n * 1e-3 - h) <= 1e-9 * max(h, 1.0) and n >= 1))
     with pytest.raises(ValidationError, match="horizon"):
         simulate(PLANT, SC.mrac(), SC.task, horizon=h, dt=1e-3)
 
@@ -126,3 +125,23 @@ def test_model_methods_validate(rng):
         PLANT.coriolis([0.1, 0.2], [np.nan, 0.0])
     with pytest.raises(ArgumentTypeError, match="ddqr"):
         PLANT.regressor([0, 0], [0, 0], [0, 0], None)
+
+
+@FAST
+@given(hnp.arrays(np.float64, (2, 2), elements=st.floats(-20, 20)))
+def test_stiffness_must_be_spd_at_every_time(K):
+    """The API refuses what the scenario loader refuses: a K(t) (or D(t)) that is not
+    symmetric positive definite, checked by Cholesky at its breakpoints and samples."""
+    from tvic.profiles import Piecewise, Constant as C
+
+    spd = np.allclose(K, K.T, rtol=0, atol=1e-9 * max(1, np.abs(K).max())) and \
+        np.linalg.eigvalsh(0.5 * (K + K.T))[0] > 1e-12
+    assume(abs(np.linalg.eigvalsh(0.5 * (K + K.T))[0]) > 1e-9)
+    prof = Piecewise((1.0,), (C(np.eye(2) * 5.0), C(K)))  # fine until t = 1 s, then K
+    if spd:
+        ImpedanceTask(SC.task.trajectory, prof)
+    else:
+        with pytest.raises(ValidationError, match="stiffness"):
+            ImpedanceTask(SC.task.trajectory, prof)
+        with pytest.raises(ValidationError, match="damping"):
+            ImpedanceTask(SC.task.trajectory, SC.task.stiffness, prof)

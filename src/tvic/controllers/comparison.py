@@ -131,6 +131,15 @@ class Comparison(Controller):
 
 
 def comparison_controller(model: ManipulatorModel, gamma: float = 0.04, damping_rho=None,
-                          alpha: float = 1.0) -> Comparison:
-    """The paper's comparison controller (see :class:`Comparison`)."""
-    return Comparison(model, gamma, damping_rho, alpha)
+                          model_rho=None, alpha: float = 1.0):
+    """The paper's comparison controller: :class:`Comparison` (the SPEC reading, a zero
+    model in law (4)), or, when ``model_rho`` is given and not zero, law (4) itself with
+    that model, ``H = M^`` and the damping (32)
+    (:class:`~tvic.controllers.model_based.ModelBased`), named "comparison"."""
+    if model_rho is None or not np.any(np.asarray(model_rho, dtype=float)):
+        return Comparison(model, gamma, damping_rho, alpha)
+    from .model_based import ModelBased
+
+    dr = model.parameters() if damping_rho is None else damping_rho
+    return ModelBased(model, model_rho, H=None, damping_gamma=gamma, damping_rho=dr,
+                      alpha=alpha, name="comparison")
