@@ -15,6 +15,53 @@ from numba.core.errors import NumbaExperimentalFeatureWarning
 
 warnings.filterwarnings("ignore", category=NumbaExperimentalFeatureWarning)
 
+
+def _invalidate_stale_cache() -> None:
+    """Drop tvic's numba disk cache when any of tvic's source files changed since it was
+    written. numba checks only the file of the function it loads, but tvic's loops embed
+    the compiled code of functions from other files (the laws, the model kernels, the
+    chain): a cache entry written before such a file changed would run the old code. The
+    stamp is the sizes and modification times of every source file of the package."""
+    import hashlib
+    import os
+
+    root = os.path.dirname(os.path.abspath(__file__))
+    h = hashlib.sha1()
+    caches = []
+    for d, dirs, files in os.walk(root):
+        dirs[:] = sorted(x for x in dirs if x != "__pycache__" and not x.startswith("."))
+        for f in sorted(files):
+            if f.endswith(".py"):
+                st = os.stat(os.path.join(d, f))
+                h.update(f"{os.path.relpath(os.path.join(d, f), root)}:{st.st_size}:"
+                         f"{st.st_mtime_ns};".encode())
+        pc = os.path.join(d, "__pycache__")
+        if os.path.isdir(pc):
+            caches.append(pc)
+    stamp = h.hexdigest()
+    mark = os.path.join(root, "__pycache__", "tvic-numba-stamp")
+    try:
+        with open(mark) as fh:
+            if fh.read() == stamp:
+                return
+    except OSError:
+        pass
+    try:
+        for pc in caches:
+            for f in os.listdir(pc):
+                if f.endswith((".nbi", ".nbc")):
+                    os.remove(os.path.join(pc, f))
+        os.makedirs(os.path.dirname(mark), exist_ok=True)
+        tmp = f"{mark}.{os.getpid()}"
+        with open(tmp, "w") as fh:
+            fh.write(stamp)
+        os.replace(tmp, mark)
+    except OSError:  # a read-only installation: numba then keeps its cache elsewhere
+        pass
+
+
+_invalidate_stale_cache()
+
 #: Functions that allocate (the simulation loops).
 njit = nb.njit(cache=True, error_model="numpy")
 #: Allocation-free kernels (laws, model functions, linear algebra, profile evaluation):

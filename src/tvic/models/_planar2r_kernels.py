@@ -58,19 +58,27 @@ def dynamics(q, dq, rho, M, C, N):
 
 # --- the compiled-model interface (tvic.models.base.ModelFns): (data, work, ...) ----------
 # The 2R has no constant data beyond rho (``d`` is an empty array). Its work record caches the
-# trigonometric functions of the last q it saw, ``w = (q1, q2, cos q1, sin q2, cos q2,
-# cos(q1 + q2))``: every call at the same configuration (the plant and the controller at one
+# trigonometric functions of the last q it saw, ``w = (q1 key, q2 key, cos q1, sin q2,
+# cos q2, cos(q1 + q2), q2 key of the gravity terms)``: every call at the same configuration (the plant and the controller at one
 # RK4 stage) then shares one evaluation. The cache is exact (it compares q bit for bit) and
 # lives in the per-run workspace, never in the model.
 
 @inline_kernel
 def _trig(w, q):
-    if not (w[0] == q[0] and w[1] == q[1]):
-        w[0] = q[0]
+    """sin q2 and cos q2 of ``q`` in ``w[3], w[4]`` (key ``w[1]``)."""
+    if not w[1] == q[1]:
         w[1] = q[1]
-        w[2] = np.cos(q[0])
         w[3] = np.sin(q[1])
         w[4] = np.cos(q[1])
+
+
+@inline_kernel
+def _trig_g(w, q):
+    """cos q1 and cos(q1 + q2) in ``w[2], w[5]`` (key ``w[0]``, ``w[6]``): gravity only."""
+    if not (w[0] == q[0] and w[6] == q[1]):
+        w[0] = q[0]
+        w[6] = q[1]
+        w[2] = np.cos(q[0])
         w[5] = np.cos(q[0] + q[1])
 
 
@@ -93,8 +101,8 @@ def cm_coriolis(d, w, q, dq, rho, out):
 
 
 def cm_gravity(d, w, q, rho, out):
-    _trig(w, q)
     if rho.shape[0] >= 5:
+        _trig_g(w, q)
         out[0] = rho[3] * w[2] + rho[4] * w[5]
         out[1] = rho[4] * w[5]
     else:
@@ -109,6 +117,7 @@ def cm_bias(d, w, q, dq, rho, h):
     h[0] = -hh * (2.0 * dq[0] * dq[1] + dq[1] * dq[1])
     h[1] = hh * dq[0] * dq[0]
     if rho.shape[0] >= 5:
+        _trig_g(w, q)
         h[0] += rho[3] * w[2] + rho[4] * w[5]
         h[1] += rho[4] * w[5]
 
@@ -126,6 +135,7 @@ def cm_regressor(d, wk, q, v, w, a, out):
     out[1, 1] = a[0] + a[1]
     out[1, 2] = a[0] * c2 + v[0] * w[0] * s2
     if out.shape[1] >= 5:
+        _trig_g(wk, q)
         out[0, 3] = wk[2]
         out[0, 4] = wk[5]
         out[1, 3] = 0.0

@@ -43,7 +43,7 @@ class Planar2RData(NamedTuple):
 
 def _trig_cache() -> np.ndarray:
     """The 2R's work record: the cached trigonometry of the last q (NaN: none yet)."""
-    return np.full(6, np.nan)
+    return np.full(7, np.nan)
 
 
 def planar2r_compiled():
