@@ -164,7 +164,7 @@ def figures(out, panda, base, results, args):
     P.save(P.fig_lyapunov(results, spans=spans), out / "lyapunov.png")
     # parameter estimates: relative error of the identifiable combinations E rho_hat
     # against the true (time-varying) base parameters, and the hand's mass estimate
-    plt = P._plt()
+    plt = P.pyplot()
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(7.5, 5.5), sharex=True)
     fig.suptitle("Parameter estimates")
     E = base.projection
@@ -189,7 +189,7 @@ def figures(out, panda, base, results, args):
     a2.set_ylabel("[kg]")
     a2.set_xlabel("t [s]")
     for a in (a1, a2):
-        P._shade(a, [(args.t_pick, args.horizon)])
+        P.shade(a, [(args.t_pick, args.horizon)])
         a.grid(alpha=0.3)
         a.legend(fontsize=8)
     fig.tight_layout()

@@ -1,117 +1,37 @@
-"""Figures of a study: every controller overlaid on the same axes (matplotlib, lazily)."""
+"""Figures of a study: every controller overlaid on the same axes (:mod:`tvic.plotting`).
+
+Each figure is drawn on its own: one that fails (a run with no samples, a value matplotlib
+cannot draw) is skipped with a note, and the others are written. Marked on every time axis:
+the load windows (shaded, "load applied"), the switch of a piecewise q_d and a payload's
+pick-up and release (dotted lines). Titles name the scenario and, when it has one, the
+variant (``[scenario] variant``, e.g. the load-sign reading of the paper).
+"""
 from __future__ import annotations
 
 from pathlib import Path
 
 import numpy as np
 
+from . import plotting as P
 
-def _plt():
-    import matplotlib
+_plt = P.pyplot  # the name tvic.cli.check uses
 
-    if matplotlib.get_backend().lower() not in ("agg", "pdf", "svg", "ps", "cairo"):
-        try:
-            matplotlib.use("Agg")
-        except Exception:  # pragma: no cover - backend already fixed by the user
-            pass
-    import matplotlib.pyplot as plt
+#: Above this many parameters the estimates figure shows the relative parameter error
+#: instead of one line per parameter.
+MAX_PARAMETER_LINES = 12
 
-    return plt
-
-
-def _per_joint(study, key, ylabel, title, desired=None):
-    plt = _plt()
-    runs = {k: r for k, r in study.results.items() if key in r.signals}
-    if not runs:
-        return None
-    n = next(iter(runs.values())).signals[key].shape[1]
-    fig, axes = plt.subplots(n, 1, figsize=(8, 1.0 + 1.7 * n), sharex=True, squeeze=False)
-    for label, r in runs.items():
-        t = r.signals["t"]
-        for j in range(n):
-            axes[j, 0].plot(t, r.signals[key][:, j], lw=1.0, label=label)
-    if desired is not None:
-        r0 = next((r for r in runs.values() if desired in r.signals), None)
-        if r0 is not None:
-            for j in range(n):
-                axes[j, 0].plot(r0.signals["t"], r0.signals[desired][:, j], "k--", lw=0.9,
-                                label="desired")
-    for j in range(n):
-        axes[j, 0].set_ylabel(f"joint {j + 1}\n{ylabel}")
-        axes[j, 0].grid(alpha=0.3)
-    axes[0, 0].legend(loc="upper right", fontsize=8)
-    axes[0, 0].set_title(title)
-    axes[-1, 0].set_xlabel("t [s]")
-    fig.tight_layout()
-    return fig
+#: Which Lyapunov function each controller type logs (see tvic.simulation's V signal).
+V_NAME = {"mrac": "V of Theorem 1 (MRAC)", "comparison": "V of Remark 1 (law (4))",
+          "model_based": "V of Remark 1 (law (4))"}
 
 
-def _estimates(study):
-    plt = _plt()
-    runs = {k: r for k, r in study.results.items()
-            if "rho_hat" in r.signals and r.signals["rho_hat"].shape[1] > 0}
-    if not runs:
-        return None
-    fig, axes = plt.subplots(len(runs), 1, figsize=(8, 1.5 + 2.2 * len(runs)), squeeze=False)
-    for ax, (label, r) in zip(axes[:, 0], runs.items()):
-        rho = r.signals["rho_hat"]
-        names = r.meta.get("parameter_names") or [f"rho{i + 1}" for i in range(rho.shape[1])]
-        show = rho.shape[1] <= 12
-        for i in range(rho.shape[1]):
-            ax.plot(r.signals["t"], rho[:, i], lw=0.9, label=names[i] if show else None)
-        ax.set_title(f"parameter estimates rho_hat, {label}")
-        ax.set_ylabel("model units")
-        ax.grid(alpha=0.3)
-        if show:
-            ax.legend(fontsize=7, ncol=3)
-    axes[-1, 0].set_xlabel("t [s]")
-    fig.tight_layout()
-    return fig
-
-
-def _stiffness(study):
-    plt = _plt()
-    r = next((r for r in study.results.values() if "K" in r.signals), None)
-    if r is None:
-        return None
-    K = r.signals["K"]
-    fig, ax = plt.subplots(figsize=(8, 3))
-    for j in range(K.shape[1]):
-        ax.plot(r.signals["t"], K[:, j, j], lw=1.0, label=f"K{j + 1}{j + 1}")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("Nm/rad")
-    ax.set_title("stiffness K(t), diagonal")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, ncol=4)
-    fig.tight_layout()
-    return fig
-
-
-def _lyapunov(study):
-    plt = _plt()
-    runs = {k: r for k, r in study.results.items() if "V" in r.signals}
-    if not runs:
-        return None
-    fig, ax = plt.subplots(figsize=(8, 3))
-    for label, r in runs.items():
-        v = r.signals["V"]
-        ax.plot(r.signals["t"], np.where(v > 0, v, np.nan), lw=1.0, label=label)
-    ax.set_yscale("log")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("V [J]")
-    ax.set_title("Lyapunov function (Theorem 1 for MRAC, Remark 1 for law (4))")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    return fig
-
-
-def _load_spans(study):
-    """Time intervals where tau_e != 0 (shaded in the figures)."""
-    r = next((r for r in study.results.values() if "tau_e" in r.signals), None)
+def load_spans(study):
+    """Time intervals [s] where tau_e != 0 (shaded in the figures)."""
+    r = next((r for r in study.results.values() if "tau_e" in r.signals and
+              r.signals["tau_e"].size), None)
     if r is None:
         return []
-    on = np.any(r.signals["tau_e"] != 0.0, axis=1)
+    on = np.any(np.asarray(r.signals["tau_e"]) != 0.0, axis=1)
     t = r.signals["t"]
     spans, k = [], 0
     while k < on.size:
@@ -126,70 +46,142 @@ def _load_spans(study):
     return spans
 
 
+def events(study):
+    """``(t, label)`` of the scenario's events inside the horizon: the switches of a
+    piecewise q_d and a payload's pick-up and release."""
+    sc = study.scenario or {}
+    T = float(sc.get("simulation", {}).get("horizon", np.inf) or np.inf)
+    out = []
+    traj = sc.get("trajectory", {})
+    if traj.get("shape") == "piecewise":
+        out += [(float(t), "q_d switches") for t in traj.get("ends", [])]
+    elif traj.get("shape") == "paper":
+        from .paper import TRACKING_END
+
+        out.append((TRACKING_END, "q_d switches"))
+    pay = sc.get("robot", {}).get("payload")
+    if isinstance(pay, dict) and "t_pick" in pay:
+        out.append((float(pay["t_pick"]), "payload picked up"))
+        if pay.get("t_release") is not None:
+            out.append((float(pay["t_release"]), "payload released"))
+    return [(t, lab) for t, lab in out if 0.0 <= t <= T]
+
+
+def _title(study, what):
+    variant = (study.scenario or {}).get("scenario", {}).get("variant")
+    return f"{study.name}" + (f" ({variant})" if variant else "") + f": {what}"
+
+
 def _with(study, *keys):
-    return {k: r for k, r in study.results.items() if all(x in r.signals for x in keys)}
+    return {k: r for k, r in study.results.items()
+            if all(x in r.signals for x in keys) and r.signals["t"].size}
 
 
-def _lead(name):
-    """Figures from :mod:`tvic.plotting` (controllers overlaid, load windows shaded)."""
-    from . import plotting as P
-
-    def positions(s):
-        rs = _with(s, "t", "q", "q_d")
-        return P.fig_positions(rs, title="Joint positions (dashed: desired)",
-                               spans=_load_spans(s)) if rs else None
-
-    def signal(key, ylabel, title):
-        def make(s):
-            rs = _with(s, "t", key)
-            return P.fig_signal(rs, key, ylabel, title, spans=_load_spans(s)) if rs else None
-        return make
-
-    def lyapunov(s):
-        rs = _with(s, "t", "V", "kd_min_eig")
-        return P.fig_lyapunov(rs, spans=_load_spans(s)) if rs else None
-
-    return {"positions": positions,
-            "errors": signal("e", "e [rad]", "Joint position errors e = q - q_d"),
-            "torques": signal("tau_a", r"$\tau_a$ [Nm]", "Actuation torques"),
-            "lyapunov": lyapunov}[name]
+def _controller_type(study, label):
+    r = study.results.get(label)
+    kind = (r.meta.get("controller") if r is not None else None) or ""
+    for c in (study.scenario or {}).get("controllers", []):
+        if c.get("label") == label:
+            return c.get("type", kind)
+    return kind
 
 
-def _figures():
-    try:
-        from . import plotting  # noqa: F401
+def _positions(s, sp, ev):
+    rs = _with(s, "t", "q", "q_d")
+    return P.fig_positions(rs, _title(s, "joint positions (dashed: desired)"), sp, ev) \
+        if rs else None
 
-        lead = {k: _lead(k) for k in ("positions", "errors", "torques", "lyapunov")}
-    except ImportError:  # pragma: no cover - plotting ships with tvic
-        lead = {}
-    own = {
-        "positions": lambda s: _per_joint(s, "q", "q [rad]", "joint positions (dashed: desired)",
-                                          desired="q_d"),
-        "errors": lambda s: _per_joint(s, "e", "e [rad]", "position errors e = q - q_d"),
-        "torques": lambda s: _per_joint(s, "tau_a", "tau_a [Nm]", "actuation torques"),
-        "lyapunov": _lyapunov,
-    }
-    out = {k: lead.get(k, own[k]) for k in ("positions", "errors", "torques")}
-    out["estimates"] = _estimates
-    out["stiffness"] = _stiffness
-    out["lyapunov"] = lead.get("lyapunov", own["lyapunov"])
-    return out
+
+def _signal(key, ylabel, what):
+    def make(s, sp, ev):
+        rs = _with(s, "t", key)
+        return P.fig_signal(rs, key, ylabel, _title(s, what), sp, events=ev) if rs else None
+    return make
+
+
+def _estimates(s, sp, ev):
+    rs = {k: r for k, r in _with(s, "t", "rho_hat").items() if r.signals["rho_hat"].shape[1]}
+    if not rs:
+        return None
+    r0 = next(iter(rs.values()))
+    p = r0.signals["rho_hat"].shape[1]
+    rho = r0.meta.get("rho_true")
+    rho = np.asarray(rho, dtype=float) if rho is not None and len(rho) == p else None
+    if p > MAX_PARAMETER_LINES:
+        if rho is None:
+            return None
+        return P.fig_parameter_error(rs, rho, _title(s, f"relative error of the {p} parameter "
+                                                     "estimates"), sp, ev)
+    names = r0.meta.get("parameter_names") or [f"rho{i + 1}" for i in range(p)]
+    labels = [n.split(" [")[0] for n in names]
+    unit = f"[{names[0].split(' [')[1]}" if " [" in names[0] else "[model units]"
+    return P.fig_signal(rs, "rho_hat", f"rho {unit}",
+                        _title(s, "parameter estimates (dashed: true value)"
+                               if rho is not None else "parameter estimates"),
+                        sp, columns_label=labels, events=ev, reference=rho)
+
+
+def _stiffness(s, sp, ev):
+    r = next(iter(_with(s, "t", "K").values()), None)
+    if r is None:
+        return None
+    plt = P.pyplot()
+
+    K = P.drawable(r.signals["K"])
+    fig, ax = plt.subplots(figsize=(7.5, 3))
+    P.shade(ax, sp)
+    P.mark_events(ax, ev)
+    for j in range(K.shape[1]):
+        ax.plot(r.signals["t"], K[:, j, j], lw=1.0, label=f"K{j + 1}{j + 1}")
+    P.scale_axis(ax, [K[:, j, j] for j in range(K.shape[1])])
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("Nm/rad")
+    ax.set_title(_title(s, "stiffness K(t), diagonal"))
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, ncol=4)
+    fig.tight_layout()
+    return fig
+
+
+def _lyapunov(s, sp, ev):
+    rs = _with(s, "t", "V", "kd_min_eig")
+    if not rs:
+        return None
+    which = {k: V_NAME.get(_controller_type(s, k), "V") for k in rs}
+    kinds = set(which.values())
+    what = "Lyapunov functions V(t): " + ("each controller its own V, not comparable in "
+                                          "value" if len(kinds) > 1 else next(iter(kinds)))
+    return P.fig_lyapunov(rs, _title(s, what), sp, ev, which=which)
+
+
+FIGURES = {
+    "positions": _positions,
+    "errors": _signal("e", "e [rad]", "joint position errors e = q - q_d"),
+    "torques": _signal("tau_a", r"$\tau_a$ [Nm]", "actuation torques"),
+    "estimates": _estimates,
+    "stiffness": _stiffness,
+    "lyapunov": _lyapunov,
+}
 
 
 def study_figures(study, out_dir=None, fmt: str = "png"):
-    plt = _plt()
-    figs, paths = {}, []
-    for name, make in _figures().items():
-        fig = make(study)
-        if fig is not None:
-            figs[name] = fig
-    if out_dir is None:
-        return list(figs.values())
-    d = Path(out_dir)
-    d.mkdir(parents=True, exist_ok=True)
-    for name, fig in figs.items():
-        p = d / f"{name}.{fmt}"
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        paths.append(p)
-    return paths
+    """``(figures, notes)``: the written paths (or, without ``out_dir``, the matplotlib
+    figures) and a note per figure that could not be drawn or written."""
+    spans, ev = load_spans(study), events(study)
+    out, notes = [], []
+    d = Path(out_dir) if out_dir is not None else None
+    if d is not None:
+        d.mkdir(parents=True, exist_ok=True)
+    for name, make in FIGURES.items():
+        try:
+            fig = make(study, spans, ev)
+            if fig is None:
+                continue
+            out.append(fig if d is None else P.save(fig, d / f"{name}.{fmt}"))
+        except OSError:
+            raise  # a full disk or a vanished folder is the writer's business
+        except Exception as exc:  # noqa: BLE001 - a figure never stops the others
+            notes.append(f"{name}.{fmt}: not drawn ({type(exc).__name__}: {exc})")
+            if d is not None:
+                P.pyplot().close("all")
+    return out, notes

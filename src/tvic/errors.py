@@ -79,3 +79,32 @@ class TvicWarning(UserWarning):
 class StabilityWarning(TvicWarning):
     """A stability assumption does not hold for the user's schedule or robot (e.g. Theorem 1's
     K_D > 0 under the paper's gain selection)."""
+
+
+class OutputError(TvicError, ValueError):
+    """A result cannot be written where it was asked to go (the folder is a file, not
+    writable, full, already holds a result, or is being written by another process).
+
+    Parameters
+    ----------
+    key : str
+        The option or argument naming the location (``"--out"``, ``"directory"``).
+    message : str
+        What is wrong and what to do.
+    kept : Path or None
+        A temporary folder holding the results when the write failed after the run.
+    """
+
+    def __init__(self, key: str, message: str, kept=None):
+        self.key = key
+        self.kept = kept
+        super().__init__(f"{key}: {message}")
+
+
+class ResultLockedError(OutputError):
+    """Another process is writing the same result folder."""
+
+
+class ResultFileError(TvicError, ValueError):
+    """A result folder is incomplete or corrupt (a file missing, or not what its manifest
+    recorded)."""

@@ -1,12 +1,27 @@
-"""Figures (matplotlib, imported lazily, Agg backend). Nothing here prints."""
+"""Figures (matplotlib, imported lazily, Agg backend). Nothing here prints.
+
+Every figure function takes results keyed by label (controllers overlaid) and optional
+``spans`` (load windows [s], shaded and labelled "load applied") and ``events``
+(``(t, label)`` pairs [s], drawn as labelled vertical lines: the switch of q_d, a payload
+pick-up). Axes never fail on large values: non-finite samples are left out and an axis whose
+peak is far above its typical values gets a symmetric-log scale (linear within the typical
+band, logarithmic beyond), so that a start-up spike and a small load response are both
+readable.
+"""
 from __future__ import annotations
 
 from pathlib import Path
 
 import numpy as np
 
+#: Largest magnitude drawn; samples beyond it are clipped (matplotlib overflows near 1e308).
+CLIP = 1e150
+#: An axis gets a symmetric-log scale when its peak exceeds this many times its median.
+SYMLOG_RATIO = 30.0
 
-def _plt():
+
+def pyplot():
+    """matplotlib.pyplot on a non-interactive backend (Agg unless one is set)."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -15,9 +30,42 @@ def _plt():
     return plt
 
 
-def _shade(ax, spans):
-    for a, b in spans or ():
-        ax.axvspan(a, b, color="0.85", alpha=0.6, lw=0, label="_load")
+def drawable(x) -> np.ndarray:
+    """``x`` as floats with non-finite samples as NaN and magnitudes clipped to :data:`CLIP`."""
+    x = np.asarray(x, dtype=float)
+    return np.clip(np.where(np.isfinite(x), x, np.nan), -CLIP, CLIP)
+
+
+def scale_axis(ax, values) -> str:
+    """Choose the y scale of ``ax`` from the drawn ``values`` (list of arrays): ``"symlog"``
+    (linear within the median of |values|, logarithmic beyond) when the peak is more than
+    :data:`SYMLOG_RATIO` times the median, else ``"linear"``. Returns the scale."""
+    a = np.concatenate([np.abs(np.ravel(v)) for v in values]) if values else np.zeros(0)
+    a = a[np.isfinite(a)]
+    if a.size == 0:
+        ax.text(0.5, 0.5, "no finite values", ha="center", va="center", transform=ax.transAxes)
+        return "linear"
+    hi, typ = float(a.max()), float(np.percentile(a, 50))
+    if hi > 0 and hi > SYMLOG_RATIO * typ:
+        ax.set_yscale("symlog", linthresh=max(typ, hi * 1e-12, 1e-300))
+        ax.text(0.005, 0.99, "symmetric-log axis", transform=ax.transAxes, fontsize=6,
+                va="top", color="0.4")
+        return "symlog"
+    return "linear"
+
+
+def shade(ax, spans, label=True):
+    for i, (a, b) in enumerate(spans or ()):
+        ax.axvspan(a, b, color="0.85", alpha=0.6, lw=0,
+                   label="load applied" if (label and i == 0) else "_load")
+
+
+def mark_events(ax, events, text=True):
+    for t, label in events or ():
+        ax.axvline(t, color="0.35", ls=":", lw=1.0)
+        if text:
+            ax.text(t, 1.0, f" {label}", transform=ax.get_xaxis_transform(), rotation=90,
+                    va="top", ha="right", fontsize=7, color="0.3")
 
 
 def _joint_axes(plt, n, title):
@@ -26,83 +74,148 @@ def _joint_axes(plt, n, title):
     return fig, axes[:, 0]
 
 
-def fig_positions(results: dict, title="Joint positions", spans=None):
+def _legend(ax, n_items):
+    """The legend above the axes (never over a curve)."""
+    ax.legend(loc="lower right", bbox_to_anchor=(1.0, 1.0), fontsize=7,
+              ncol=min(max(n_items, 1), 5), framealpha=0.8, borderaxespad=0.2)
+
+
+def fig_positions(results: dict, title="Joint positions", spans=None, events=None):
     """Actual (per result) and desired joint positions [rad] over time [s]."""
-    plt = _plt()
+    plt = pyplot()
     first = next(iter(results.values()))
     n = first.signals["q"].shape[1]
     fig, axes = _joint_axes(plt, n, title)
     for i, ax in enumerate(axes):
-        _shade(ax, spans)
-        ax.plot(first.t, first.signals["q_d"][:, i], "k--", lw=1.2, label="desired $q_d$")
+        shade(ax, spans, label=i == 0)
+        mark_events(ax, events, text=i == 0)
+        ax.plot(first.t, drawable(first.signals["q_d"][:, i]), "k--", lw=1.2,
+                label="desired $q_d$")
+        vals = []
         for name, r in results.items():
-            ax.plot(r.t, r.signals["q"][:, i], lw=1.0, label=name)
+            y = drawable(r.signals["q"][:, i])
+            vals.append(y)
+            ax.plot(r.t, y, lw=1.0, label=name)
+        scale_axis(ax, vals)
         ax.set_ylabel(f"$q_{i + 1}$ [rad]")
         ax.grid(alpha=0.3)
-    axes[0].legend(loc="upper right", fontsize=8)
+    _legend(axes[0], len(results) + 2)
     axes[-1].set_xlabel("t [s]")
     fig.tight_layout()
     return fig
 
 
 def fig_signal(results: dict, key: str, ylabel: str, title: str, spans=None, xlim=None,
-               columns_label=None):
-    """One subplot per column of ``signals[key]`` (time-first), results overlaid."""
-    plt = _plt()
+               columns_label=None, events=None, reference=None):
+    """One subplot per column of ``signals[key]`` (time-first), results overlaid.
+
+    ``reference`` (array of shape (n_columns,), or (n_samples, n_columns) on the first
+    result's time grid) is drawn dashed as the true value (e.g. the true rho).
+    """
+    plt = pyplot()
     first = next(iter(results.values()))
     n = first.signals[key].shape[1]
     fig, axes = _joint_axes(plt, n, title)
+    unit = ylabel.split(" ", 1)[1] if " " in ylabel else ""
     for i, ax in enumerate(axes):
-        _shade(ax, spans)
+        shade(ax, spans, label=i == 0)
+        mark_events(ax, events, text=i == 0)
+        vals = []
         for name, r in results.items():
             x = r.signals[key]
             if x.shape[1] > i:
-                ax.plot(r.t, x[:, i], lw=1.0, label=name)
+                t = r.t
+                y = drawable(x[:, i])
+                if xlim:
+                    m = (t >= xlim[0]) & (t <= xlim[1])
+                    t, y = t[m], y[m]
+                vals.append(y)
+                ax.plot(t, y, lw=1.0, label=name)
+        if reference is not None:
+            ref = np.asarray(reference, dtype=float)
+            y = np.full(first.t.shape, ref[i]) if ref.ndim == 1 else ref[:, i]
+            ax.plot(first.t, y, "k--", lw=1.0, label="true value")
         lab = columns_label[i] if columns_label else f"{ylabel.split(' ')[0]}$_{i + 1}$"
-        ax.set_ylabel(f"{lab} {ylabel.split(' ', 1)[1] if ' ' in ylabel else ''}")
+        ax.set_ylabel(f"{lab} {unit}")
         ax.grid(alpha=0.3)
         if xlim:
             ax.set_xlim(*xlim)
-            m = (first.t >= xlim[0]) & (first.t <= xlim[1])
-            vals = np.concatenate([r.signals[key][m, i] for r in results.values()
-                                   if r.signals[key].shape[1] > i])
-            if vals.size:
-                pad = 0.05 * (vals.max() - vals.min() + 1e-9)
-                ax.set_ylim(vals.min() - pad, vals.max() + pad)
-    axes[0].legend(loc="upper right", fontsize=8)
+        scale_axis(ax, vals)
+    _legend(axes[0], len(results) + 1 + (reference is not None))
     axes[-1].set_xlabel("t [s]")
     fig.tight_layout()
     return fig
 
 
-def fig_lyapunov(results: dict, title="Lyapunov function V(t)", spans=None):
-    """V(t) [J] (log scale) and the smallest eigenvalue of sym(K_D)."""
-    plt = _plt()
+def fig_parameter_error(results: dict, rho_true, title="Parameter error", spans=None,
+                        events=None):
+    """The relative parameter error ||rho_hat - rho|| / ||rho|| of each result over time (a
+    readable summary for robots with many parameters), log scale."""
+    plt = pyplot()
+    rho = np.asarray(rho_true, dtype=float)
+    fig, ax = plt.subplots(figsize=(7.5, 3.2))
+    shade(ax, spans)
+    mark_events(ax, events)
+    for name, r in results.items():
+        err = np.linalg.norm(drawable(r.signals["rho_hat"]) - rho, axis=1) / \
+            max(float(np.linalg.norm(rho)), 1e-300)
+        ax.semilogy(r.t, np.maximum(err, 1e-16), lw=1.0, label=name)
+    ax.set_ylabel(r"$\|\hat\rho - \rho\| / \|\rho\|$")
+    ax.set_xlabel("t [s]")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    _legend(ax, len(results) + 1)
+    fig.tight_layout()
+    return fig
+
+
+def fig_lyapunov(results: dict, title="Lyapunov function V(t)", spans=None, events=None,
+                 which=None):
+    """V(t) [J] (log scale) and the smallest eigenvalue of sym(K_D).
+
+    ``which`` maps a result label to the name of its V (e.g. "V of Theorem 1"), shown in the
+    legend: different controllers log different functions.
+    """
+    plt = pyplot()
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(7.5, 5.2), sharex=True)
     fig.suptitle(title)
-    _shade(a1, spans)
-    _shade(a2, spans)
+    for a in (a1, a2):
+        shade(a, spans, label=a is a1)
+        mark_events(a, events, text=a is a1)
+    any_kd = False
     for name, r in results.items():
-        a1.semilogy(r.t, np.maximum(r.signals["V"], 1e-12), lw=1.0, label=name)
-        kd = r.signals["kd_min_eig"]
+        lab = f"{name}: {which[name]}" if which and name in which else name
+        v = drawable(r.signals["V"])
+        a1.semilogy(r.t, np.where(v > 0, v, np.nan), lw=1.0, label=lab)
+        kd = drawable(r.signals["kd_min_eig"])
         if np.any(np.isfinite(kd)):
+            any_kd = True
             a2.plot(r.t, kd, lw=1.0, label=name)
     a2.axhline(0.0, color="k", lw=0.8)
+    if not any_kd:
+        a2.text(0.5, 0.5, "K_D is defined for MRAC only", ha="center", va="center",
+                transform=a2.transAxes, fontsize=8)
     a1.set_ylabel("V [J]")
     a2.set_ylabel(r"$\lambda_{min}$(sym $K_D$)")
     a2.set_xlabel("t [s]")
     for a in (a1, a2):
         a.grid(alpha=0.3)
-    a1.legend(fontsize=8)
+    _legend(a1, len(results) + 1)
     fig.tight_layout()
     return fig
 
 
 def save(fig, path) -> Path:
+    """Write ``fig`` to ``path`` (atomically: a temporary name, then a rename) and close it."""
+    from ._io import atomic_write
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    _plt().close(fig)
+    fmt = path.suffix.lstrip(".") or "png"
+    try:
+        atomic_write(path, lambda f: fig.savefig(f, dpi=110, format=fmt))
+    finally:
+        pyplot().close(fig)
     return path
 
 
@@ -118,7 +231,8 @@ def plot_result(result, out_dir=None, name: str = "run", spans=None):
     }
     if result.signals["rho_hat"].size:
         figs["estimates"] = fig_signal(rs, "rho_hat", r"$\hat\rho$ [model units]",
-                                       "Parameter estimates", spans)
+                                       "Parameter estimates", spans,
+                                       reference=result.meta.get("rho_true"))
     if out_dir is None:
         return figs
     return [save(f, Path(out_dir) / f"{name}_{k}.png") for k, f in figs.items()]

@@ -34,27 +34,43 @@ def plot(
                   f"{escape(repr(fmt))}")
         raise typer.Exit(EXIT_BAD_INPUT)
     need = ("signals.npz", "metrics.json", "scenario.toml", "runs.json")
-    missing = [f for f in need if not (results / f).is_file()]
+    try:
+        missing = [f for f in need if not (results / f).is_file()]
+    except (OSError, ValueError) as exc:  # a NUL byte, a name too long
+        err.print(f"[bold red]error:[/] RESULTS: cannot use {escape(repr(str(results)))}: "
+                  f"{escape(str(exc))}", soft_wrap=True)
+        raise typer.Exit(EXIT_BAD_INPUT)
     if missing:
         err.print(f"[bold red]error:[/] {escape(str(results))!r} is not a tvic result directory "
                   f"(missing {', '.join(missing)}; write one with `tvic simulate`)", soft_wrap=True)
         raise typer.Exit(EXIT_BAD_INPUT)
+    from ..errors import TvicError
     from ..study import StudyResult
 
     try:
         study = StudyResult.load(results)
-    except (OSError, ValueError, KeyError) as exc:
+    except (OSError, TvicError) as exc:
         err.print(f"[bold red]error:[/] cannot read the results in {escape(str(results))!r}: "
                   f"{escape(str(exc))}", soft_wrap=True)
         raise typer.Exit(EXIT_BAD_INPUT)
     from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
     out_dir = out if out is not None else results / "figures"
-    with Progress(SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn(),
-                  console=con, disable=quiet) as bar:
-        bar.add_task(escape(f"drawing figures into {out_dir}"), total=None)
-        paths = study.plot(out_dir, fmt=fmt)
-    if report and fmt == "png":
-        (results / "report.md").write_text(study.report(paths, results))
+    from .. import _io
+
+    try:
+        with _io.prepare(results, "RESULTS", overwrite=True):  # no other writer meanwhile
+            with Progress(SpinnerColumn(), TextColumn("{task.description}"),
+                          TimeElapsedColumn(), console=con, disable=quiet) as bar:
+                bar.add_task(escape(f"drawing figures into {out_dir}"), total=None)
+                paths = study.plot(out_dir, fmt=fmt)
+            if report and fmt == "png":
+                _io.atomic_write(results / "report.md", study.report(paths, results))
+            _io.refresh_manifest(results)
+    except (OSError, TvicError) as exc:
+        err.print(f"[bold red]error:[/] {escape(str(exc))}", soft_wrap=True)
+        raise typer.Exit(EXIT_BAD_INPUT)
     con.print(metric_table(study))
+    for note in study.figure_notes:
+        err.print(f"[bold yellow]figure skipped:[/] {escape(note)}", soft_wrap=True)
     con.print(f"wrote {len(paths)} figures to {escape(str(out_dir))}/")

@@ -13,8 +13,12 @@ import typer
 
 from . import app
 
-#: Exit statuses of every tvic command.
+#: Exit statuses of every tvic command (an interrupted command: 128 + the signal number).
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+#: Exit status of a command stopped by SIGINT (Ctrl-C) and by SIGTERM.
+EXIT_SIGINT, EXIT_SIGTERM = 130, 143
+#: Default base folder of the run folders: results/SCENARIO/NNN.
+RESULTS = Path("results")
 
 
 def consoles(quiet: bool):
@@ -44,9 +48,86 @@ def user_errors(err):
     except NumericalError as exc:
         err.print(f"[bold red]failed run:[/] {escape(str(exc))}", soft_wrap=True)
         raise typer.Exit(EXIT_FAILED)
-    except (TvicError, FileNotFoundError, IsADirectoryError, PermissionError) as exc:
+    except (TvicError, OSError) as exc:
+        # OSError: a path the user gave (missing, a folder, permissions, a loop, NUL byte)
         err.print(f"[bold red]error:[/] {escape(str(exc))}", soft_wrap=True)
         raise typer.Exit(EXIT_BAD_INPUT)
+
+
+class Signals:
+    """SIGINT and SIGTERM as :class:`KeyboardInterrupt` for the duration of a command, with
+    the signal remembered (exit 130 or 143); :meth:`deferred` holds them back while results
+    are written (they take effect once the files are in place)."""
+
+    def __init__(self):
+        self.received = None
+        self._defer = False
+        self._pending = False
+        self._old = {}
+
+    def _handler(self, signum, frame):
+        if self.received is None:
+            self.received = signum
+        if self._defer:
+            self._pending = True
+            return
+        raise KeyboardInterrupt
+
+    def __enter__(self):
+        import signal
+
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                self._old[sig] = signal.signal(sig, self._handler)
+            except ValueError:  # not the main thread: leave the handlers alone
+                pass
+        return self
+
+    def __exit__(self, *exc):
+        import signal
+
+        for sig, h in self._old.items():
+            signal.signal(sig, h)
+        return False
+
+    @contextlib.contextmanager
+    def deferred(self):
+        self._defer = True
+        try:
+            yield
+        finally:
+            self._defer = False
+
+    @property
+    def name(self) -> str:
+        import signal
+
+        return signal.Signals(self.received).name if self.received else "SIGINT"
+
+    @property
+    def exit_code(self) -> int:
+        import signal
+
+        return EXIT_SIGTERM if self.received == signal.SIGTERM else EXIT_SIGINT
+
+
+def prepare_output(out, name: str, overwrite: bool, need_bytes: int):
+    """The checked and locked destination of a result: ``out`` itself, or a new run folder
+    ``results/<name>/NNN`` (with ``latest``) when ``out`` is None."""
+    from .. import _io
+
+    if out is None:
+        return _io.next_run_folder(RESULTS / name, "--out", need_bytes=need_bytes)
+    return _io.prepare(out, "--out", overwrite=overwrite, need_bytes=need_bytes)
+
+
+def estimated_bytes(sc) -> int:
+    """Upper bound of a scenario's result files [bytes]: its logged signals uncompressed,
+    plus 4 MB of figures and text."""
+    n_steps = round(float(sc.sim.get("horizon", 0.0)) / float(sc.sim.get("dt", 1.0) or 1.0))
+    n, p = sc.plant.n_dof, sc.plant.n_params
+    per = 8 * (8 * n + p + 3 + 2 * n * n)
+    return (n_steps // max(sc.log_every, 1) + 1) * per * max(len(sc.controllers), 1) + 4_000_000
 
 
 def load(path: Path, overrides, seed, horizon=None):
@@ -94,33 +175,48 @@ def _first_compiled_call(scenario) -> bool:
 
 
 def metric_table(study, title=None):
-    """A rich table: one row per (controller, window), per-joint values."""
+    """A rich table: one row per (controller, window). Per-joint values are labelled by
+    joint (``j1 0.416  j2 0.494``); for robots with more than 3 joints a cell shows the
+    largest value over the joints and which joint it is (metrics.json has them all)."""
     from rich.markup import escape
     from rich.table import Table
 
     from ..study import METRIC_UNITS
 
     cols = ["rmse_e", "peak_e", "rmse_tau", "mean_tau"]
-    t = Table(title=escape(title or f"{study.name}: metrics (per joint)"),
-              caption=escape("windows [s]: " + ", ".join(
-                  f"{w} [{a:g}, {b:g}]" for w, (a, b) in study.metrics["windows"].items())))
-    t.add_column("controller", no_wrap=True)
-    t.add_column("window", no_wrap=True)
-    t.add_column("status", no_wrap=True)
+    n = max((len(m.get("rmse_e") or []) for _, _, _, m in study.metric_rows()
+             if isinstance(m.get("rmse_e"), list)), default=0)
+    wide = n > 3
+    caption = "windows [s]: " + ", ".join(f"{w} [{a:g}, {b:g}]" for w, (a, b) in
+                                           study.metrics["windows"].items())
+    if wide:
+        caption += "; per cell: the largest |value| over the joints (jK: joint K)"
+    t = Table(title=escape(title or f"{study.name}: metrics per joint"), caption=escape(caption))
+    t.add_column("controller", overflow="fold")
+    t.add_column("window", overflow="fold")
+    t.add_column("status", overflow="fold")
     for c in cols:
-        t.add_column(escape(f"{c} [{METRIC_UNITS[c]}]"))
+        t.add_column(escape(f"{c}\n[{METRIC_UNITS[c]}]"), no_wrap=True)
     for label, win, status, m in study.metric_rows():
         t.add_row(escape(label), escape(win), status if status == "ok" else f"[red]{status}[/]",
-                  *[_vec(m.get(c)) for c in cols])
+                  *[_vec(m.get(c), wide) for c in cols])
+    for label, why in getattr(study, "not_run", {}).items():
+        t.add_row(escape(label), "-", "[red]interrupted[/]", *(["-"] * len(cols)))
     return t
 
 
-def _vec(v):
+def _vec(v, worst=False):
     if v is None:
         return "-"
-    if isinstance(v, list):
-        return " ".join("-" if x is None else f"{x:.4g}" for x in v)
-    return f"{v:.4g}"
+    if not isinstance(v, list):
+        return f"{v:.4g}"
+    vals = [(j, x) for j, x in enumerate(v, 1) if x is not None]
+    if not vals:
+        return "-"
+    if worst:
+        j, x = max(vals, key=lambda jx: abs(jx[1]))
+        return f"{x:.4g} (j{j})"
+    return "\n".join(f"j{j} {x:.4g}" for j, x in vals)
 
 
 def theorem1_warnings(sc) -> list:
@@ -148,16 +244,21 @@ def theorem1_warnings(sc) -> list:
 def simulate(
     scenario: Path = typer.Argument(..., help="Scenario file (.toml, or .json).",
                                     show_default=False),
-    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output directory "
-                                       "[default: results/<scenario name>]."),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="Print nothing but errors."),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", show_default=False,
+                                       help="Result folder [default: a new run folder "
+                                       "results/SCENARIO/NNN, with results/SCENARIO/latest "
+                                       "pointing at it]."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace the result in an "
+                                   "existing --out folder (every old file is removed)."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="Print errors only (warnings go "
+                               "into the result's report.md and runs.json)."),
     seed: Optional[int] = typer.Option(None, "--seed", help="Override scenario.seed (seeds every "
-                                       "random choice)."),
+                                       "random choice).", show_default=False),
     horizon: Optional[float] = typer.Option(None, "--horizon", help="Override "
-                                            "simulation.horizon [s]."),
+                                            "simulation.horizon [s].", show_default=False),
     set_: List[str] = typer.Option([], "--set", help="Override a key before validation, "
                                    "KEY.PATH=VALUE in TOML syntax (repeatable), e.g. "
-                                   "--set controllers.0.gamma=0.1"),
+                                   "--set controllers.0.gamma=0.1", show_default=False),
     figures: bool = typer.Option(True, "--figures/--no-figures", help="Write figures and "
                                  "embed them in report.md."),
     precheck: bool = typer.Option(True, "--precheck/--no-precheck", help="Before running, warn "
@@ -169,26 +270,75 @@ def simulate(
 
     Writes signals.npz (every logged signal, time-first, names and units inside),
     metrics.json, the resolved scenario.toml (re-runs to the same metrics), runs.json,
-    report.md and figures/ into --out, and prints the metric table. Exit status: 0 when
-    every run finished, 1 when a run diverged, 2 for a bad scenario file.
+    report.md, figures/ and manifest.json into a new folder, all at once (the folder appears
+    complete or not at all), and prints the metric table. Nothing is overwritten without
+    --overwrite. Ctrl-C or SIGTERM stops the run and saves what was computed (status
+    interrupted). Exit status: 0 when every run finished, 1 when a run diverged or failed,
+    2 for a bad scenario file or output folder, 130 / 143 when interrupted by SIGINT /
+    SIGTERM.
     """
     from rich.markup import escape
 
     con, err = consoles(quiet)
-    with user_errors(err):
-        sc = load(scenario, set_, seed, horizon)
-        out_dir = out if out is not None else Path("results") / sc.name
-        if precheck:
-            for msg in theorem1_warnings(sc):
-                err.print(f"[bold yellow]warning:[/] {escape(msg)}", soft_wrap=True)
-        study = run_with_progress(sc, con, quiet)
-        study.save(out_dir, figures=figures)
+    with Signals() as sigs:
+        try:
+            with user_errors(err):
+                sc = load(scenario, set_, seed, horizon)
+                target = prepare_output(out, sc.name, overwrite, estimated_bytes(sc))
+        except KeyboardInterrupt:
+            err.print(f"interrupted ({sigs.name}) before the run: nothing was written")
+            raise typer.Exit(sigs.exit_code)
+        with target:
+            try:
+                warns = list(getattr(sc, "warnings", ()) or ())
+                if precheck:
+                    with user_errors(err):
+                        warns += theorem1_warnings(sc)
+                if not quiet:
+                    for msg in warns:
+                        err.print(f"[bold yellow]warning:[/] {escape(msg)}", soft_wrap=True)
+                study = run_with_progress(sc, con, quiet)
+            except KeyboardInterrupt:
+                err.print(f"interrupted ({sigs.name}) before the first run started: nothing "
+                          "was written")
+                raise typer.Exit(sigs.exit_code)
+            study.warnings = warns
+            with sigs.deferred():
+                saved, save_error = None, None
+                try:
+                    saved = study.save(target=target, figures=figures)
+                except OSError as exc:  # OutputError is not an OSError: a real I/O failure
+                    save_error = str(exc)
+                except Exception as exc:  # noqa: BLE001 - OutputError and friends
+                    from ..errors import TvicError
+
+                    if not isinstance(exc, TvicError):
+                        raise
+                    save_error = str(exc)
+    finish(con, err, study, saved, save_error, sigs, figures)
+
+
+def finish(con, err, study, saved, save_error, sigs, figures=True):
+    """Print the table, the runs' own messages and where the result is; exit with the status
+    of the command (0, 1, 2 for a failed write, 130 / 143 when interrupted)."""
+    from rich.markup import escape
+
     con.print(metric_table(study))
-    con.print(f"wrote {escape(str(out_dir))}/: signals.npz, metrics.json, scenario.toml, runs.json, report.md"
-              + (", figures/" if figures else ""))
+    for note in study.figure_notes:
+        err.print(f"[bold yellow]figure skipped:[/] {escape(note)}", soft_wrap=True)
+    for label, r in study.results.items():
+        if r.status not in ("ok", "interrupted"):
+            err.print(f"[bold red]run failed:[/] {escape(label)}: {escape(r.message)}",
+                      soft_wrap=True)
+    if save_error is not None:
+        err.print(f"[bold red]error:[/] {escape(save_error)}", soft_wrap=True)
+        raise typer.Exit(EXIT_BAD_INPUT)
+    if study.interrupted or sigs.received is not None:
+        when = "" if study.interrupted else " after the results were complete"
+        err.print(f"interrupted ({sigs.name}){when}: saved what was computed in "
+                  f"{escape(str(saved))} (status {study.status})", soft_wrap=True)
+        raise typer.Exit(sigs.exit_code)
+    con.print(f"wrote {escape(str(saved))}/: signals.npz, metrics.json, scenario.toml, "
+              "runs.json, report.md, manifest.json" + (", figures/" if figures else ""))
     if not study.ok:
-        for label, r in study.results.items():
-            if not r.ok:
-                err.print(f"[bold red]run failed:[/] {escape(label)}: {escape(r.message)}",
-                          soft_wrap=True)
         raise typer.Exit(EXIT_FAILED)

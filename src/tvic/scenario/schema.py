@@ -337,6 +337,9 @@ CONTROLLER_SPECS = {"mrac": MRACSpec, "comparison": ComparisonSpec, "model_based
 class ScenarioInfo(_Strict):
     name: Optional[Label] = Field(None, description="scenario name (default: the file name)")
     description: str = Field("", max_length=10_000, description="free text for the report")
+    variant: Optional[str] = Field(None, max_length=80, description="which variant of the "
+                                   "study this file is (shown in figure titles), e.g. "
+                                   "'load sign as written'")
     seed: int = Field(0, ge=0, le=2**32 - 1, description="seed of every random choice (URDF base "
                       "parameter reduction); --seed overrides it")
 

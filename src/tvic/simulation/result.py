@@ -73,25 +73,43 @@ class SimulationResult:
 
     def save(self, directory, name: str = "signals") -> Path:
         """Write ``<name>.npz`` (arrays, with names, units and descriptions inside) and
-        ``<name>.json`` (status, message, meta) into ``directory``."""
+        ``<name>.json`` (status, message, meta) into ``directory``.
+
+        Each file is written under a temporary name and renamed into place, the JSON last:
+        a reader finds the old pair, or the new NPZ beside the old JSON, never a part of a
+        file. (:meth:`tvic.study.StudyResult.save` writes whole folders atomically.)
+        """
+        from .._io import atomic_write
+
         d = Path(directory)
         d.mkdir(parents=True, exist_ok=True)
         arrays = {k: np.asarray(v) for k, v in self.signals.items()}
         units = np.array(json.dumps({k: UNITS.get(k, "") for k in arrays}))
         desc = np.array(json.dumps({k: DESCRIPTIONS.get(k, "") for k in arrays}))
-        np.savez_compressed(d / f"{name}.npz", __units__=units, __descriptions__=desc, **arrays)
-        (d / f"{name}.json").write_text(json.dumps(
+        atomic_write(d / f"{name}.npz", lambda f: np.savez_compressed(
+            f, __units__=units, __descriptions__=desc, **arrays))
+        atomic_write(d / f"{name}.json", json.dumps(
             {"status": self.status, "message": self.message, "meta": self.meta},
             indent=2, default=_json_default))
         return d / f"{name}.npz"
 
     @classmethod
     def load(cls, directory, name: str = "signals") -> "SimulationResult":
+        """Read what :meth:`save` wrote; :class:`tvic.errors.ResultFileError` when a file is
+        missing, truncated or not a tvic result."""
+        import zipfile
+
+        from ..errors import ResultFileError
+
         d = Path(directory)
-        with np.load(d / f"{name}.npz", allow_pickle=False) as z:
-            signals = {k: z[k] for k in z.files if not k.startswith("__")}
-        info = json.loads((d / f"{name}.json").read_text())
-        return cls(signals, info["status"], info["message"], info["meta"])
+        try:
+            with np.load(d / f"{name}.npz", allow_pickle=False) as z:
+                signals = {k: z[k] for k in z.files if not k.startswith("__")}
+            info = json.loads((d / f"{name}.json").read_text())
+            return cls(signals, info["status"], info["message"], info["meta"])
+        except (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile) as exc:
+            raise ResultFileError(f"{d / name}: not a readable tvic result "
+                                  f"({type(exc).__name__}: {exc})") from None
 
 
 def _json_default(o):
