@@ -93,14 +93,29 @@ def _sha256(p: Path) -> str:
 
 
 def write_manifest(folder: Path, info: dict | None = None) -> dict:
-    """Record every file under ``folder`` (relative path, bytes, SHA-256) in manifest.json."""
+    """Record every file under ``folder`` (relative path, bytes, SHA-256) in manifest.json.
+
+    A sub-folder with a manifest of its own (a study inside a reproduction) is listed under
+    ``"parts"`` and its files are left to its own manifest.
+    """
     folder = Path(folder)
-    files = {}
-    for p in sorted(folder.rglob("*")):
-        if p.is_file() and p.name != MANIFEST:
-            files[p.relative_to(folder).as_posix()] = {"bytes": p.stat().st_size,
-                                                       "sha256": _sha256(p)}
+    files, parts = {}, []
+
+    def walk(d: Path):
+        for p in sorted(d.iterdir()):
+            if p.is_dir() and not p.is_symlink():
+                if (p / MANIFEST).is_file():
+                    parts.append(p.relative_to(folder).as_posix())
+                else:
+                    walk(p)
+            elif p.is_file() and not (d == folder and p.name == MANIFEST):
+                files[p.relative_to(folder).as_posix()] = {"bytes": p.stat().st_size,
+                                                           "sha256": _sha256(p)}
+
+    walk(folder)
     doc = {"format": 1, **(info or {}), "files": files}
+    if parts:
+        doc["parts"] = parts
     atomic_write(folder / MANIFEST, json.dumps(doc, indent=2) + "\n")
     return doc
 
@@ -113,7 +128,7 @@ def refresh_manifest(folder) -> dict:
         info = json.loads((folder / MANIFEST).read_text())
     except (OSError, ValueError):
         info = {}
-    info = {k: v for k, v in info.items() if k not in ("files", "format")}
+    info = {k: v for k, v in info.items() if k not in ("files", "format", "parts")}
     return write_manifest(folder, info)
 
 
@@ -137,6 +152,11 @@ def verify(folder) -> dict:
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise ResultFileError(f"{m}: not a readable manifest ({exc})") from None
     bad = []
+    for part in doc.get("parts", []):
+        if not (folder / part / MANIFEST).is_file():
+            bad.append(f"{part}/ missing")
+        else:
+            verify(folder / part)
     for rel, rec in files.items():
         p = folder / rel
         if not p.is_file():

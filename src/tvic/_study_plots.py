@@ -27,10 +27,10 @@ V_NAME = {"mrac": "V of Theorem 1 (MRAC)", "comparison": "V of Remark 1 (law (4)
 
 def load_spans(study):
     """Time intervals [s] where tau_e != 0 (shaded in the figures)."""
-    r = next((r for r in study.results.values() if "tau_e" in r.signals and
-              r.signals["tau_e"].size), None)
-    if r is None:
+    runs = [r for r in study.results.values() if "tau_e" in r.signals and r.signals["tau_e"].size]
+    if not runs:
         return []
+    r = max(runs, key=lambda r: r.signals["t"].size)  # a run that diverged early has no load
     on = np.any(np.asarray(r.signals["tau_e"]) != 0.0, axis=1)
     t = r.signals["t"]
     spans, k = [], 0

@@ -2,15 +2,31 @@
 
 All functions take time-first arrays and a window; the default window is the whole
 horizon, every logged sample ``t_k = k dt``.
+
+The one metric set of tvic (``tvic simulate``'s metrics.json, ``tvic reproduce``'s claims,
+:meth:`tvic.simulation.SimulationResult.metrics`), per joint unless stated, over the samples
+``t_k = k dt`` in a closed window ``[t0, t1]``: ``rmse_e`` = sqrt(mean e^2) [rad], ``peak_e`` =
+max |e| [rad], ``rmse_tau`` = sqrt(mean tau_a^2) [Nm], ``mean_tau`` = mean tau_a [Nm],
+``peak_tau`` = max |tau_a| [Nm], ``min_kd_eig`` = min of the smallest eigenvalue of sym(K_D)
+(MRAC only), ``max_V_rise`` = the largest rise of the logged V between consecutive samples
+while tau_e = 0 and no breakpoint intervenes [J] (:func:`lyapunov_increase`; negative when V
+never rises), ``n_samples`` (:func:`window_metrics`, units in :data:`METRIC_UNITS`).
 """
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
 from . import _validate as V
 from .errors import ValidationError
 
-__all__ = ["window_mask", "rmse", "peak", "window_mean", "lyapunov_increase", "summary"]
+__all__ = ["window_mask", "rmse", "peak", "window_mean", "lyapunov_increase", "summary",
+           "window_metrics", "METRIC_UNITS", "jsonable"]
+
+#: Units of the metrics (module docstring).
+METRIC_UNITS = {"rmse_e": "rad", "peak_e": "rad", "rmse_tau": "Nm", "mean_tau": "Nm",
+                "peak_tau": "Nm", "min_kd_eig": "kg m^2/s", "max_V_rise": "J", "n_samples": "-"}
 
 
 def window_mask(t: np.ndarray, window=None, *, left_open: bool = False) -> np.ndarray:
@@ -80,42 +96,81 @@ def lyapunov_increase(t, V, tau_e, breakpoints) -> tuple[float, float]:
     return float(d[k]), float(np.asarray(t)[k])
 
 
+def _window_index(n: int, t0: float, t1: float, dt: float) -> slice:
+    k0 = int(math.ceil(t0 / dt - 1e-9)) if math.isfinite(t0) else 0
+    k1 = int(math.floor(t1 / dt + 1e-9)) if math.isfinite(t1) else n - 1
+    return slice(max(k0, 0), min(k1 + 1, n))
+
+
+def jsonable(x):
+    """``x`` for JSON: arrays and tuples as lists, non-finite floats as None."""
+    if isinstance(x, np.ndarray):
+        return [jsonable(v) for v in x.tolist()]
+    if isinstance(x, (list, tuple)):
+        return [jsonable(v) for v in x]
+    if isinstance(x, (float, np.floating)):
+        x = float(x)
+        return x if math.isfinite(x) else None
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    return x
+
+
+def window_metrics(result, t0: float = 0.0, t1: float = math.inf) -> dict:
+    """The metric set (module docstring) of one run over the closed window ``[t0, t1]`` [s].
+
+    Samples are the grid points ``t_k = k dt`` with ``t0 <= t_k <= t1`` (to 1e-9 dt). A
+    diverged or interrupted run contributes the samples it has; a window without samples
+    gives ``None`` values. JSON-ready: lists per joint, non-finite values as ``None``.
+    """
+    sig = result.signals
+    t = sig["t"]
+    dt = float(result.meta.get("dt", t[1] - t[0] if t.size > 1 else 1.0))
+    w = _window_index(t.shape[0], t0, t1, dt)
+    mask = np.zeros(t.shape[0], dtype=bool)
+    mask[w] = True
+    n = int(mask.sum())
+    out = {"n_samples": n}
+    if n == 0:
+        nan = np.full(sig["e"].shape[1], np.nan)
+        out.update(rmse_e=nan, peak_e=nan, rmse_tau=nan, mean_tau=nan, peak_tau=nan)
+    else:
+        out.update(rmse_e=rmse(sig["e"], mask), peak_e=peak(sig["e"], mask),
+                   rmse_tau=rmse(sig["tau_a"], mask), mean_tau=window_mean(sig["tau_a"], mask),
+                   peak_tau=peak(sig["tau_a"], mask))
+    kd = sig["kd_min_eig"][w]
+    out["min_kd_eig"] = float(np.min(kd)) if kd.size and np.all(np.isfinite(kd)) else float("nan")
+    rise = float("nan")
+    if n >= 2:
+        rise, _ = lyapunov_increase(t[w], sig["V"][w], sig["tau_e"][w],
+                                    result.meta.get("breakpoints", []))
+    out["max_V_rise"] = rise
+    return {k: jsonable(v) for k, v in out.items()}
+
+
 def summary(result, window=None, load_window=None) -> dict:
-    """The standard metric set of one run.
+    """The metric set of one run (the names of metrics.json).
 
     Parameters
     ----------
     result : SimulationResult
     window : (t0, t1), optional
-        Samples used for RMSE and peak values (default: all).
+        The closed window [s] of the metrics (default: the whole run).
     load_window : (t0, t1), optional
-        ``(t0, t1]`` for the mean actuation under load (e.g. the paper's (10, 14]).
+        A second window [s] whose metrics go under ``"load"`` (e.g. the paper's [10, 14]).
 
     Returns
     -------
     dict
-        ``rmse_position`` [rad], ``rmse_torque`` [Nm], ``peak_error`` [rad] per joint,
-        ``rho_hat_final``, ``mean_tau_load`` [Nm] (with ``load_window``), and for runs with a
-        sliding variable (MRAC) ``max_lyapunov_increase`` [J] with its time and
-        ``min_kd_eigenvalue``.
+        :func:`window_metrics` over ``window``, plus ``status``, ``message``,
+        ``final_rho_hat`` [model units] and, with ``load_window``, ``load`` (the metrics over
+        it).
     """
     s = result.signals
-    t = s["t"]
-    if result.status != "ok" or t.size == 0:
-        return {"status": result.status, "message": result.message}
-    m = window_mask(t, window)
-    out = {
-        "status": result.status,
-        "rmse_position": rmse(s["e"], m).tolist(),
-        "rmse_torque": rmse(s["tau_a"], m).tolist(),
-        "peak_error": peak(s["e"], m).tolist(),
-        "rho_hat_final": s["rho_hat"][-1].tolist() if s["rho_hat"].size else [],
-    }
+    t0, t1 = (0.0, math.inf) if window is None else window
+    out = {"status": result.status, "message": result.message,
+           **window_metrics(result, t0, t1),
+           "final_rho_hat": jsonable(s["rho_hat"][-1]) if s["rho_hat"].size else []}
     if load_window is not None:
-        out["mean_tau_load"] = window_mean(s["tau_a"], window_mask(t, load_window, left_open=True)).tolist()
-    if np.any(np.isfinite(s["kd_min_eig"])):
-        inc, t_inc = lyapunov_increase(t, s["V"], s["tau_e"], result.meta.get("breakpoints", []))
-        out["max_lyapunov_increase"] = inc
-        out["max_lyapunov_increase_time"] = t_inc
-        out["min_kd_eigenvalue"] = float(np.nanmin(s["kd_min_eig"]))
+        out["load"] = window_metrics(result, *load_window)
     return out

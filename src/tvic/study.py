@@ -16,83 +16,27 @@ Result files written by :meth:`StudyResult.save` (the standard layout):
 - ``runs.json``: status, message, metadata and wall time of each run;
 - ``report.md`` with ``figures/*.png``: the controllers overlaid and one metric table.
 
-Metrics (per joint unless stated; over the samples ``t_k = k dt`` in the closed window
-``[t0, t1]``): ``rmse_e`` = sqrt(mean e^2) [rad], ``peak_e`` = max |e| [rad],
-``rmse_tau`` = sqrt(mean tau_a^2) [Nm], ``mean_tau`` = mean tau_a [Nm], ``peak_tau`` =
-max |tau_a| [Nm], ``min_kd_eig`` = min of the smallest eigenvalue of sym(K_D) (MRAC only),
-``max_V_rise`` = the largest rise of the logged Lyapunov function between consecutive samples
-while tau_e = 0 and no breakpoint intervenes [J] (:func:`tvic.metrics.lyapunov_increase`;
-negative when V never rises), ``n_samples``. RMSE, peak and mean use :mod:`tvic.metrics`.
+Metrics: the one metric set of :mod:`tvic.metrics` (``rmse_e``, ``peak_e``, ``rmse_tau``,
+``mean_tau``, ``peak_tau``, ``min_kd_eig``, ``max_V_rise``, ``n_samples``) per controller and
+window.
 """
 from __future__ import annotations
 
 import json
-import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from . import metrics as M
+from .metrics import METRIC_UNITS, window_metrics
 from .simulation.result import DESCRIPTIONS, UNITS, SimulationResult
 
 __all__ = ["run_study", "StudyResult", "window_metrics", "METRIC_UNITS"]
 
-#: Units of the metrics in metrics.json.
-METRIC_UNITS = {"rmse_e": "rad", "peak_e": "rad", "rmse_tau": "Nm", "mean_tau": "Nm",
-                "peak_tau": "Nm", "min_kd_eig": "kg m^2/s", "max_V_rise": "J", "n_samples": "-"}
 _FORMAT_VERSION = 1
 
-
-def _window_index(t: np.ndarray, t0: float, t1: float, dt: float) -> slice:
-    k0 = int(math.ceil(t0 / dt - 1e-9))
-    k1 = int(math.floor(t1 / dt + 1e-9))
-    return slice(max(k0, 0), min(k1 + 1, t.shape[0]))
-
-
-def _jsonable(x):
-    if isinstance(x, np.ndarray):
-        return [_jsonable(v) for v in x.tolist()]
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, (float, np.floating)):
-        x = float(x)
-        return x if math.isfinite(x) else None
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    return x
-
-
-def window_metrics(result: SimulationResult, t0: float, t1: float) -> dict:
-    """Metrics of one run over the closed window ``[t0, t1]`` [s] (see module docstring).
-
-    Samples are the grid points ``t_k = k dt`` with ``t0 <= t_k <= t1`` (to 1e-9 dt). A
-    diverged run contributes the samples it has.
-    """
-    sig = result.signals
-    dt = float(result.meta.get("dt", sig["t"][1] - sig["t"][0] if sig["t"].size > 1 else 1.0))
-    w = _window_index(sig["t"], t0, t1, dt)
-    from . import metrics as M
-
-    mask = np.zeros(sig["t"].shape[0], dtype=bool)
-    mask[w] = True
-    n = int(mask.sum())
-    out = {"n_samples": n}
-    if n == 0:
-        nan = np.full(sig["e"].shape[1], np.nan)
-        out.update(rmse_e=nan, peak_e=nan, rmse_tau=nan, mean_tau=nan, peak_tau=nan)
-    else:
-        out.update(rmse_e=M.rmse(sig["e"], mask), peak_e=M.peak(sig["e"], mask),
-                   rmse_tau=M.rmse(sig["tau_a"], mask), mean_tau=M.window_mean(sig["tau_a"], mask),
-                   peak_tau=M.peak(sig["tau_a"], mask))
-    kd = sig["kd_min_eig"][w]
-    out["min_kd_eig"] = float(np.min(kd)) if kd.size and np.all(np.isfinite(kd)) else float("nan")
-    rise = float("nan")
-    if n >= 2:
-        rise, _ = M.lyapunov_increase(sig["t"][w], sig["V"][w], sig["tau_e"][w],
-                                      result.meta.get("breakpoints", []))
-    out["max_V_rise"] = rise
-    return {k: _jsonable(v) for k, v in out.items()}
 
 
 def study_status(results: dict, not_run: dict | None = None) -> str:
@@ -116,7 +60,7 @@ def _compute_metrics(name, results, windows, not_run=None) -> dict:
             label: {
                 "status": r.status,
                 "message": r.message,
-                "final_rho_hat": _jsonable(r.signals["rho_hat"][-1]) if r.signals["rho_hat"].size
+                "final_rho_hat": M.jsonable(r.signals["rho_hat"][-1]) if r.signals["rho_hat"].size
                 else [],
                 "windows": {w: window_metrics(r, t0, t1) for w, t0, t1 in windows},
             } for label, r in results.items()},
@@ -284,9 +228,12 @@ class StudyResult:
             with _io.prepare(directory, "directory", overwrite=overwrite,
                              need_bytes=self.estimated_bytes()) as t:
                 return self.save(figures=figures, target=t)
-        return _io.publish(target, lambda d: self._write(d, figures))
+        return _io.publish(target, lambda d: self.write_files(d, figures))
 
-    def _write(self, d: Path, figures: bool) -> dict:
+    def write_files(self, d: Path, figures: bool = True) -> dict:
+        """Write the result files into the existing folder ``d`` as they are (no staging;
+        for a caller that publishes an enclosing folder atomically, as ``tvic reproduce``
+        does) and return the entries of its manifest."""
         from . import __version__
         from ._io import atomic_write
         from .scenario.tomlw import dumps

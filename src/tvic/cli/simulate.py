@@ -6,6 +6,7 @@ progress bars, metric tables).
 from __future__ import annotations
 
 import contextlib
+import warnings
 from pathlib import Path
 from typing import List, Optional
 
@@ -297,7 +298,14 @@ def simulate(
                 if not quiet:
                     for msg in warns:
                         err.print(f"[bold yellow]warning:[/] {escape(msg)}", soft_wrap=True)
-                study = run_with_progress(sc, con, quiet)
+                with warnings.catch_warnings(record=True) as caught:
+                    warnings.simplefilter("always")
+                    study = run_with_progress(sc, con, quiet)
+                during = [f"{w.category.__name__}: {w.message}" for w in caught]
+                warns += list(dict.fromkeys(during))
+                if not quiet:
+                    for msg in dict.fromkeys(during):
+                        err.print(f"[bold yellow]warning:[/] {escape(msg)}", soft_wrap=True)
             except KeyboardInterrupt:
                 err.print(f"interrupted ({sigs.name}) before the first run started: nothing "
                           "was written")

@@ -199,6 +199,12 @@ def _format(err: dict, section: str, root_tp) -> str:
         if allowed:
             msg += f"; allowed keys: {', '.join(allowed)}"
         return msg
+    if typ == "union_tag_invalid":
+        tag, options = str(ctx.get("tag")), _tag_options(ctx.get("expected_tags", ""))
+        hint = difflib.get_close_matches(tag, options, n=1, cutoff=0.5)
+        return (f"{path}.{ctx.get('discriminator', 'type').strip(chr(39))}: expected one of "
+                f"{', '.join(map(repr, options))}, got {tag!r}"
+                + (f" (did you mean {hint[0]!r}?)" if hint else ""))
     _, info = _walk(root_tp, err["loc"])
     unit = _unit(info)
     if typ in _EXPECT:
@@ -213,6 +219,11 @@ def _format(err: dict, section: str, root_tp) -> str:
     return f"{path}: expected {expected}{unit}, got {_got(given)}"
 
 
+def _tag_options(expected: str) -> list:
+    """The tags of a pydantic ``expected_tags`` string ("'a', 'b', 'c'")."""
+    return [t.strip().strip("'\"") for t in str(expected).split(",") if t.strip()]
+
+
 def _validate_section(name, value, errors):
     try:
         return _ADAPTERS[name].validate_python(value)
@@ -222,16 +233,21 @@ def _validate_section(name, value, errors):
         return None
 
 
+#: Keys without which a section cannot stand in for the rest of the checks.
+_ESSENTIAL = {"robot": {"name", "urdf"}, "simulation": {"horizon"}}
+
+
 def _lenient(name, value):
     """The section validated without its offending keys (already reported), so that the
-    checks needing it (the robot's dimensions) can still run; None if that fails too."""
+    checks needing it (the robot's dimensions, the horizon) can still run; None if that
+    fails too."""
     try:
         _ADAPTERS[name].validate_python(value)
     except PydanticValidationError as exc:
         bad = {e["loc"][0] for e in exc.errors() if e["loc"]}
     else:  # pragma: no cover - only called after a failure
         return None
-    if bad & {"name", "urdf"} or not bad:
+    if bad & _ESSENTIAL.get(name, set()) or not bad:
         return None
     try:
         return _ADAPTERS[name].validate_python({k: v for k, v in value.items() if k not in bad})
@@ -460,6 +476,7 @@ def parse_scenario(raw: dict, base_dir=None, default_name: str = "scenario",
                                                         else "")
                           + f"; allowed sections: {', '.join(_SECTIONS)}")
     parts = {}
+    lenient = set()
     sign = 1
     for name, (_, required) in _SECTIONS.items():
         if name not in raw:
@@ -490,10 +507,13 @@ def parse_scenario(raw: dict, base_dir=None, default_name: str = "scenario",
             parts[name] = items if len(items) == len(value) else (items or None)
             continue
         parts[name] = _validate_section(name, value, errors)
-        if parts[name] is None and name == "robot" and isinstance(value, dict):
+        if parts[name] is None and name in _ESSENTIAL and isinstance(value, dict):
             parts[name] = _lenient(name, value)
+            if parts[name] is not None:
+                lenient.add(name)
     b = _Builder(parts, sign, Path(base_dir) if base_dir is not None else None, errors,
                  default_name, seed)
+    b.lenient = lenient
     sc = b.build(source)
     if errors:
         raise ConfigError(errors)
@@ -519,6 +539,7 @@ class _Builder:
         self.default_name = default_name
         self.seed_override = seed
         self.resolved = {}
+        self.lenient = set()
 
     def err(self, msg):
         self.errors.append(msg)
@@ -730,7 +751,11 @@ class _Builder:
         return prof, d
 
     def read_csv(self, key, path):
-        text = _read_text(path, key)
+        try:
+            text = _read_text(path, key)
+        except ConfigError as exc:  # recorded with the other problems of the file
+            self.errors.extend(exc.errors)
+            raise _Skip from None
         rows = [r for r in csv.reader(io.StringIO(text)) if r and any(c.strip() for c in r)]
         if rows and not _numeric_row(rows[0]):
             rows = rows[1:]
@@ -954,6 +979,8 @@ class _Builder:
         s = self.p["simulation"]
         if s is None:
             return {}
+        if "simulation" in self.lenient:  # its errors are reported; the horizon is known
+            return {"horizon": s.horizon}
         self.resolved["simulation"] = _dump(s)
         try:
             n_steps = V.whole_steps(s.horizon, s.dt)

@@ -307,7 +307,7 @@ class ComparisonSpec(_Strict):
     gamma: PosFloat = Field(0.04, le=1e6, description="gamma of the damping (32) [kg m^2/s]")
     law_model: ModelChoice = Field("zero", description="model in law (4): 'zero' (the paper's "
                                    "reading: tau_a = -D e' - K e), 'true' or 'nominal'")
-    damping_model: Literal["true", "nominal"] = Field("true", description="M in (32)")
+    damping_model: Literal["true", "nominal", "zero"] = Field("true", description="M in (32): 'true', 'nominal' or 'zero' (D = gamma I, the zero-parameter model)")
     alpha: PosFloat = Field(1.0, description="alpha of the logged Lyapunov function (Remark 1) [1/s]")
 
 
