@@ -222,7 +222,6 @@ def test_a_write_that_fails_after_the_run_keeps_the_results_in_a_named_folder(
         return real(path, data)
 
     monkeypatch.setattr(_io, "atomic_write", full_disk)
-    import tvic.study as study_mod  # noqa: F401  (imports _io.atomic_write at call time)
 
     res = _cli("simulate", _scenario(tmp_path), "--out", tmp_path / "r", "--no-figures")
     assert res.exit_code == 2, res.output

@@ -36,6 +36,8 @@ def array(name: str, value, shape: tuple | None = None, *, finite: bool = True,
         raise ArgumentTypeError(name, "an array of numbers", value)
     try:
         a = np.ascontiguousarray(np.asarray(value, dtype=np.float64))
+    except OverflowError:  # an integer beyond the float range
+        raise ValidationError(name, "finite values (no NaN or Inf)", value) from None
     except (TypeError, ValueError):
         raise ArgumentTypeError(name, "an array of numbers", value) from None
     if a.size > max_size:
@@ -60,7 +62,10 @@ def scalar(name: str, value, *, positive: bool = False, nonneg: bool = False,
             value = value.item()
         else:
             raise ArgumentTypeError(name, "a real number", value)
-    v = float(value)
+    try:
+        v = float(value)
+    except OverflowError:  # an integer beyond the float range
+        raise ValidationError(name, "a finite number", value) from None
     if not np.isfinite(v):
         raise ValidationError(name, "a finite number", v)
     if positive and not v > 0:
@@ -105,7 +110,10 @@ def whole_steps(horizon: float, dt: float) -> int:
     """Number of steps ``N`` with ``N dt == horizon`` to 1e-9 relative, else an error."""
     horizon = scalar("horizon", horizon, positive=True)
     dt = scalar("dt", dt, positive=True)
-    n = round(horizon / dt)
+    ratio = horizon / dt
+    if not ratio <= 1e8 * (1 + 1e-9):  # also inf (dt = 5e-324) and nan
+        raise ValidationError("horizon", f"at most 1e8 steps of dt={dt} s", horizon)
+    n = round(ratio)
     if n < 1 or abs(n * dt - horizon) > 1e-9 * max(horizon, 1.0):
         raise ValidationError("horizon", f"a whole number of steps of dt={dt} s", horizon)
     if n > 100_000_000:

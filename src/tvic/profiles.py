@@ -365,13 +365,21 @@ class Piecewise(Profile):
 
 
 def Step(value, t_on: float, t_off: float = np.inf) -> Piecewise:
-    """``value`` on ``(t_on, t_off]``, zero elsewhere (a load switched on and off)."""
+    """``value`` on ``(t_on, t_off]``, zero elsewhere (a load switched on and off).
+
+    ``t_on`` is a finite time [s]; ``t_off`` a finite time > ``t_on``, or ``+inf`` (stays on).
+    """
     v = _vec("value", value)
+    t_on = V.scalar("t_on", t_on)
+    if isinstance(t_off, (float, np.floating)) and t_off == np.inf:
+        t_off = np.inf
+    else:
+        t_off = V.scalar("t_off", t_off)  # refuses -inf and NaN
+        if not t_off > t_on:
+            raise ValidationError("t_off", f"a time > t_on = {t_on} [s]", t_off)
     zero = Constant(np.zeros_like(v))
     if np.isinf(t_off):
         return Piecewise((t_on,), (zero, Constant(v)))
-    if not t_off > t_on:
-        raise ValidationError("t_off", f"a time > t_on={t_on}", t_off)
     return Piecewise((t_on, t_off), (zero, Constant(v), zero))
 
 
@@ -380,6 +388,12 @@ class Diagonal(Profile):
     """A diagonal matrix profile ``diag(p(t))`` from a vector profile ``p``."""
 
     diagonal: Profile
+
+    def __post_init__(self):
+        if not isinstance(self.diagonal, Profile):
+            raise ValidationError("diagonal", "a vector Profile", self.diagonal)
+        if len(self.diagonal.shape) != 1:
+            raise ValidationError("diagonal", "a vector profile", f"shape {self.diagonal.shape}")
 
     def _build_signal(self):
         s = self.diagonal.signal

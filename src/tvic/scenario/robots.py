@@ -17,9 +17,9 @@ _INERTIA_NOMINAL = ("mass_scale", "inertia_scale", "com_offset", "payload_mass")
 
 
 def _skip():
-    from . import _Skip
+    from .building import Skip
 
-    return _Skip()
+    return Skip()
 
 
 def _planar2r(spec, b):
@@ -43,6 +43,21 @@ def _planar2r(spec, b):
 
 #: Robots with analytic models (compiled kernels), by scenario name.
 ANALYTIC_ROBOTS = {"planar2r": _planar2r}
+
+
+def _check_size(path, b):
+    """URDF files are capped like every file a scenario reads."""
+    from .reading import MAX_FILE_BYTES
+
+    try:
+        size = path.stat().st_size
+    except (OSError, ValueError) as exc:  # missing, a symlink loop, a NUL byte
+        b.err(f"robot.urdf: cannot read {str(path)!r}: {getattr(exc, 'strerror', None) or exc}")
+        raise _skip() from None
+    if size > MAX_FILE_BYTES:
+        b.err(f"robot.urdf: expected a file of at most {MAX_FILE_BYTES} bytes, got {size} "
+              f"bytes ({str(path)!r})")
+        raise _skip()
 
 
 def build_robot(spec, b):
@@ -70,10 +85,22 @@ def build_robot(spec, b):
         path = b.relative_path("robot.urdf", spec.urdf, allow_absolute=True)
         if path is None:
             raise _skip()
+        _check_size(path, b)
         plant = load_robot(path, **opts)
         extra["urdf"] = str(path)
     else:
-        plant = load_robot(spec.name, **opts)
+        from ..models.robots import known_robots
+
+        names = sorted(set(ANALYTIC_ROBOTS) | set(known_robots()))
+        if spec.name.strip().lower() not in names:
+            import difflib
+
+            hint = difflib.get_close_matches(spec.name.strip().lower(), names, n=1)
+            b.err(f"robot.name: expected a registered robot ({', '.join(names)}), got "
+                  f"{spec.name!r}" + (f" (did you mean {hint[0]!r}?)" if hint else "")
+                  + "; a URDF file goes in robot.urdf, as a path inside the scenario's folder")
+            raise _skip()
+        plant = load_robot(spec.name.strip().lower(), **opts)
     if spec.base_parameters:
         from ..models.base_params import BaseParameterModel, base_parameters
 

@@ -48,6 +48,8 @@ MAX_MAGNITUDE = 1e12
 def _array_check(x, depth: int = 0):
     """(ok, count, shape) for a number or a rectangular nested list of finite numbers."""
     if _is_number(x):
+        if isinstance(x, int):  # an int beyond float range must not reach float()
+            return abs(x) <= MAX_MAGNITUDE, 1, ()
         return math.isfinite(x) and abs(x) <= MAX_MAGNITUDE, 1, ()
     if not isinstance(x, list) or depth > 3 or len(x) == 0:
         return False, 0, None

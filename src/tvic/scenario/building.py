@@ -1,0 +1,594 @@
+"""Building a scenario: the validated specs become the library's objects (plant, profiles,
+controllers, task), and the resolved scenario (every default explicit) is recorded.
+
+The :class:`Builder` collects every problem in ``errors`` (one report for the whole file);
+a part that cannot be built raises :class:`Skip` after recording its error, so that the
+other parts are still checked.
+"""
+from __future__ import annotations
+
+import contextlib
+import csv
+import io
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .. import _validate as V
+from ..errors import ConfigError, MissingDependencyError, TvicError
+from ..profiles import Profile
+from . import schema as S
+from .messages import got, library_error, short
+from .reading import read_text
+
+__all__ = ["Builder", "Skip", "MAX_LOG_BYTES", "MAX_DOF", "ScaledProfile"]
+
+#: Largest total memory of the logged signals of one scenario run (all controllers) [bytes].
+MAX_LOG_BYTES = 2_000_000_000
+#: Largest dimension of a robot a scenario may build (sanity bound for hostile URDFs).
+MAX_DOF = 64
+
+
+class Skip(Exception):
+    """A section cannot be built (its error is already recorded)."""
+
+
+def dump(spec) -> dict:
+    return spec.model_dump(mode="python", exclude_none=True)
+
+
+class Builder:
+    def __init__(self, parts, sign, base_dir, errors, default_name, seed):
+        self.p = parts
+        self.sign = sign
+        self.base = base_dir
+        self.errors = errors
+        self.default_name = default_name
+        self.seed_override = seed
+        self.resolved = {}
+        self.lenient = set()
+
+    def err(self, msg):
+        self.errors.append(msg)
+
+    @contextlib.contextmanager
+    def library(self, key):
+        """Build a library object: its :class:`tvic.errors.ValidationError` (which names
+        the argument) becomes an error at the key path ``key.<argument>`` and :class:`Skip`.
+        The rules are the library's; the loader does not check them a second time."""
+        try:
+            yield
+        except TvicError as exc:
+            self.err(library_error(key, exc))
+            raise Skip from None
+
+    # -- paths -----------------------------------------------------------------------
+    def relative_path(self, key, text, allow_absolute: bool) -> Path | None:
+        p = Path(text)
+        if p.is_absolute():
+            if allow_absolute:
+                return p
+            self.err(f"{key}: expected a path relative to the scenario's folder, got the "
+                     f"absolute path {text!r}")
+            return None
+        if self.base is None:
+            self.err(f"{key}: a relative path needs a scenario file (no folder to resolve "
+                     f"{text!r} against)")
+            return None
+        try:
+            full = (self.base / p).resolve()
+        except (OSError, ValueError, RuntimeError) as exc:  # NUL byte, symlink loop
+            self.err(f"{key}: cannot use {text!r}: {exc}")
+            return None
+        try:
+            full.relative_to(self.base.resolve())
+        except ValueError:
+            self.err(f"{key}: expected a path inside the scenario's folder "
+                     f"{str(self.base)!r}, got {text!r} (it resolves outside)")
+            return None
+        return full
+
+    # -- arrays ----------------------------------------------------------------------
+    def vector(self, key, value, n, *, positive=False, nonneg=False):
+        a = np.asarray(value, dtype=float)
+        if a.ndim == 0:
+            a = np.full(n, float(a))
+        if a.shape != (n,):
+            self.err(f"{key}: expected a number or {n} numbers (one per "
+                     f"{'joint' if n == self.n else 'entry'}), got shape {a.shape}")
+            raise Skip
+        if positive and not np.all(a > 0):
+            self.err(f"{key}: expected numbers > 0, got {got(value)}")
+            raise Skip
+        if nonneg and not np.all(a >= 0):
+            self.err(f"{key}: expected numbers >= 0, got {got(value)}")
+            raise Skip
+        return a
+
+    def matrix(self, key, value, n, *, spd=True, what="matrix"):
+        """Number (times I), diagonal vector, or n x n matrix; SPD if asked."""
+        a = np.asarray(value, dtype=float)
+        if a.ndim == 0:
+            a = float(a) * np.eye(n)
+        elif a.ndim == 1 and a.shape == (n,):
+            a = np.diag(a)
+        elif a.shape != (n, n):
+            self.err(f"{key}: expected a number, {n} numbers (a diagonal) or a {n} x {n} "
+                     f"matrix, got shape {a.shape}")
+            raise Skip
+        if spd:
+            try:
+                a = V.spd(key, a, n)
+            except TvicError as exc:
+                self.err(f"{key}: expected a symmetric positive-definite {what}, got "
+                         f"{mat(a)} ({exc.expected})")
+                raise Skip
+        return a
+
+    # -- profiles --------------------------------------------------------------------
+    def profile(self, key, spec, kind, depth=0):
+        """(Profile, resolved dict); kind is 'vector', 'stiffness', 'damping' or 'load'."""
+        from .. import paper
+        from .. import profiles as P
+
+        n = self.n
+        matrix = kind in ("stiffness", "damping")
+        d = dump(spec)
+        if depth > S.MAX_DEPTH:
+            self.err(f"{key}: expected piecewise profiles nested at most {S.MAX_DEPTH} deep")
+            raise Skip
+        shape = spec.shape
+        if shape == "paper":
+            if n != 2:
+                self.err(f"{key}: shape 'paper' needs a 2-joint robot, got {n} joints")
+                raise Skip
+            table = {"stiffness": paper.paper_stiffness, "vector": paper.paper_trajectory,
+                     "load": lambda: paper.paper_load(float(self.sign))}
+            if kind not in table:
+                self.err(f"{key}: shape 'paper' is defined for stiffness, trajectory and load "
+                         f"only (the paper's damping is (32), set by the controller)")
+                raise Skip
+            return table[kind](), d
+        if shape == "constant":
+            v = self.matrix(key + ".value", spec.value, n, spd=False) if matrix else \
+                self.vector(key + ".value", spec.value, n)
+            self.check_spd(key + ".value", v, kind)
+            return P.Constant(v), d
+        if shape == "sinusoid":
+            if (spec.omega is None) == (spec.frequency is None):
+                self.err(f"{key}: expected exactly one of 'omega' [rad/s] and 'frequency' [Hz]")
+                raise Skip
+            off = self.vector(key + ".offset", spec.offset, n)
+            amp = self.vector(key + ".amplitude", spec.amplitude, n)
+            if spec.omega is not None:
+                om = self.vector(key + ".omega", spec.omega, n)
+            else:
+                om = 2.0 * np.pi * self.vector(key + ".frequency", spec.frequency, n)
+            ph = self.vector(key + ".phase", spec.phase, n)
+            if matrix:
+                low = off - np.abs(amp)
+                if not np.all(low > 0):
+                    j = int(np.argmin(low))
+                    self.err(f"{key}: expected offset - |amplitude| > 0 on every diagonal entry "
+                             f"({kind} positive definite at all t), got {low[j]:.6g} on entry {j}")
+                    raise Skip
+                return P.Diagonal(P.Sinusoid(off, amp, om, ph)), d
+            return P.Sinusoid(off, amp, om, ph), d
+        if shape == "step":
+            v = self.vector(key + ".value", spec.value, n)
+            if matrix:
+                self.err(f"{key}: shape 'step' is zero outside its window, and {kind} must be "
+                         f"positive definite at all t (use 'piecewise' of constants)")
+                raise Skip
+            with self.library(key):  # t_off > t_on is the library's rule
+                return P.Step(v, spec.t_on, np.inf if spec.t_off is None else spec.t_off), d
+        if shape == "waypoints":
+            return self.waypoints(key, spec, kind, d)
+        if shape == "piecewise":
+            built, dumps, ok = [], [], True
+            for i, piece in enumerate(spec.pieces):
+                try:
+                    pr, pd = self.profile(f"{key}.pieces[{i}]", piece, kind, depth + 1)
+                    built.append(pr)
+                    dumps.append(pd)
+                except Skip:
+                    ok = False
+            if not ok:
+                raise Skip
+            with self.library(key):  # ends increasing, one fewer than pieces: the library's
+                return P.Piecewise(tuple(spec.ends), tuple(built)), d | {"pieces": dumps}
+        raise AssertionError(shape)  # pragma: no cover - the schema lists every shape
+
+    def check_spd(self, key, value, kind):
+        if kind not in ("stiffness", "damping"):
+            return
+        try:
+            V.spd(key, value, self.n)
+        except TvicError as exc:
+            self.err(f"{key}: expected a symmetric positive-definite {kind} matrix, got "
+                     f"{mat(value)} ({exc.expected})")
+            raise Skip
+
+    def waypoints(self, key, spec, kind, d):
+        from .. import profiles as P
+
+        n = self.n
+        inline = spec.times is not None or spec.values is not None
+        if inline == (spec.csv is not None):
+            self.err(f"{key}: expected either 'times' and 'values' or 'csv', got "
+                     + ("both" if inline else "neither"))
+            raise Skip
+        if inline:
+            if spec.times is None or spec.values is None:
+                self.err(f"{key}: expected both 'times' [s] and 'values'")
+                raise Skip
+            times = np.asarray(spec.times, dtype=float)
+            values = np.asarray(spec.values, dtype=float)
+            src = f"{key}.values"
+        else:
+            path = self.relative_path(f"{key}.csv", spec.csv, allow_absolute=False)
+            if path is None:
+                raise Skip
+            times, values = self.read_csv(f"{key}.csv", path)
+            src = f"{key}.csv ({spec.csv})"
+        m = times.size
+        if m < 1:
+            self.err(f"{key}.times: expected at least one waypoint")
+            raise Skip
+        if np.any(np.diff(times) <= 0):
+            i = int(np.argmax(np.diff(times) <= 0))
+            self.err(f"{key}.times: expected strictly increasing times [s], got "
+                     f"{times[i]} then {times[i + 1]}")
+            raise Skip
+        if values.ndim == 1 and values.shape[0] == m:
+            values = values[:, None] * np.ones(n)
+        if values.ndim == 2 and values.shape[0] == m and values.shape[1] == n * n and \
+                kind in ("stiffness", "damping") and n > 1:
+            values = values.reshape(m, n, n)
+        ok_shapes = [(m, n)] + ([(m, n, n)] if kind in ("stiffness", "damping") else [])
+        if values.shape not in ok_shapes:
+            self.err(f"{src}: expected {m} rows (one per time) of {n} values"
+                     + (f" (a diagonal) or {n * n} values (a matrix)" if len(ok_shapes) > 1 else "")
+                     + f", got shape {values.shape}")
+            raise Skip
+        if kind in ("stiffness", "damping"):
+            for i in range(m):
+                M = np.diag(values[i]) if values.ndim == 2 else values[i]
+                self.check_spd(f"{src} at t = {times[i]} s", M, kind)
+        cls = P.MinimumJerk if spec.interpolation == "minimum_jerk" else P.PiecewiseLinear
+        prof = cls(times, values) if values.ndim == 3 or kind not in ("stiffness", "damping") \
+            else P.Diagonal(cls(times, values))
+        d = {k: v for k, v in d.items() if k != "csv"}
+        d["times"] = times.tolist()
+        d["values"] = values.tolist()
+        return prof, d
+
+    def read_csv(self, key, path):
+        try:
+            text = read_text(path, key)
+        except ConfigError as exc:  # recorded with the other problems of the file
+            self.errors.extend(exc.errors)
+            raise Skip from None
+        rows = [r for r in csv.reader(io.StringIO(text)) if r and any(c.strip() for c in r)]
+        if rows and not numeric_row(rows[0]):
+            rows = rows[1:]
+        if not rows:
+            self.err(f"{key}: expected at least one data row, got none ({str(path)!r})")
+            raise Skip
+        if len(rows) > S.MAX_ARRAY:
+            self.err(f"{key}: expected at most {S.MAX_ARRAY} rows, got {len(rows)}")
+            raise Skip
+        width = len(rows[0])
+        data = []
+        for i, r in enumerate(rows):
+            if len(r) != width:
+                self.err(f"{key}: expected {width} columns on every row, got {len(r)} on data "
+                         f"row {i + 1}")
+                raise Skip
+            try:
+                vals = [float(c) for c in r]
+            except ValueError:
+                self.err(f"{key}: expected numbers, got {short(repr(r))} on data row {i + 1}")
+                raise Skip
+            if not all(math.isfinite(v) and abs(v) <= S.MAX_MAGNITUDE for v in vals):
+                self.err(f"{key}: expected finite numbers of magnitude <= 1e12, got "
+                         f"{short(repr(r))} on data row {i + 1}")
+                raise Skip
+            data.append(vals)
+        if width < 2:
+            self.err(f"{key}: expected a time column and at least one value column, got "
+                     f"{width} column")
+            raise Skip
+        a = np.array(data)
+        return a[:, 0].copy(), a[:, 1:].copy()
+
+    # -- robot -----------------------------------------------------------------------
+    def robot(self):
+        spec = self.p["robot"]
+        if spec is None:
+            raise Skip
+        d = dump(spec)
+        if (spec.name is None) == (spec.urdf is None):
+            self.err("robot: expected exactly one of 'name' (a known robot) and 'urdf' (a file), "
+                     "got " + ("both" if spec.name is not None else "neither"))
+            raise Skip
+        from .robots import build_robot
+
+        try:
+            plant, extra = build_robot(spec, self)
+        except Skip:
+            raise
+        except MissingDependencyError as exc:
+            self.err(f"robot: {exc}")
+            raise Skip
+        except (TvicError, ValueError, TypeError, OSError) as exc:
+            self.err(f"robot: {exc}")
+            raise Skip
+        if not (1 <= plant.n_dof <= MAX_DOF):
+            self.err(f"robot: expected 1 to {MAX_DOF} joints, got {plant.n_dof}")
+            raise Skip
+        d.update(extra)
+        self.resolved["robot"] = d
+        return plant
+
+    def nominal(self, plant):
+        spec = self.p["robot"].nominal
+        from .robots import nominal_parameters
+
+        return nominal_parameters(plant, self.p["robot"], spec, self)
+
+    # -- controllers -----------------------------------------------------------------
+    def controllers(self, plant, nominal_rho, has_damping):
+        from ..controllers import CONTROLLERS
+
+        specs = self.p["controllers"]
+        if specs is None:
+            raise Skip
+        rho_true = plant.parameters()
+        p = plant.n_params
+        pick = {"true": rho_true, "nominal": nominal_rho, "zero": np.zeros(p)}
+        labels, out, rho0s, dumps = [], {}, {}, []
+        given = [s.label for s in specs if s.label is not None]
+        for i, s in enumerate(specs):
+            key = f"controllers[{i}]"
+            label = s.label
+            if label is None:
+                label, k = s.type, 2
+                while label in labels or label in given:
+                    label, k = f"{s.type}-{k}", k + 1
+            elif label in labels:
+                self.err(f"{key}.label: expected a unique label, got {label!r} twice")
+                continue
+            labels.append(label)
+            d = dump(s) | {"label": label}
+            try:
+                ctor = CONTROLLERS[s.type]
+                if s.type == "mrac":
+                    G = s.Gamma
+                    if np.ndim(G) == 0:
+                        G = float(G)  # > 0: the controller's rule (mapped below)
+                    else:
+                        G = self.matrix(f"{key}.Gamma", G, p, what="Gamma matrix")
+                    if isinstance(s.rho0, str):
+                        rho0 = None if s.rho0 == "zero" else pick[s.rho0].copy()
+                    else:
+                        rho0 = self.vector(f"{key}.rho0", s.rho0, p)
+                    gain = {"true": rho_true, "nominal": nominal_rho, "estimate": None}[s.gain_model]
+                    c = ctor(plant, gamma=s.gamma, Gamma=G, gain_rho=gain,
+                             include_lambda_dot=s.include_lambda_dot,
+                             force_compensation=s.force_compensation, adapt=s.adapt,
+                             mass_floor=s.mass_floor, name=label)
+                elif s.type == "comparison":
+                    rho0 = None
+                    c = ctor(plant, gamma=s.gamma, damping_rho=pick[s.damping_model],
+                             model_rho=pick[s.law_model], alpha=s.alpha)
+                    c = renamed(c, label)
+                else:
+                    rho0 = None
+                    if s.damping_gamma is None and not has_damping:
+                        self.err(f"{key}: a model_based controller needs a [damping] profile "
+                                 f"D(t) or damping_gamma")
+                        continue
+                    H = None if isinstance(s.H, str) else self.matrix(f"{key}.H", s.H, self.n,
+                                                                      what="target inertia H")
+                    c = ctor(plant, model_rho=pick[s.model], H=H, damping_gamma=s.damping_gamma,
+                             damping_rho=pick[s.model] if s.damping_gamma is not None else None,
+                             alpha=s.alpha, name=label)
+            except Skip:
+                continue
+            except TvicError as exc:
+                self.err(library_error(key, exc))
+                continue
+            out[label] = c
+            rho0s[label] = rho0
+            dumps.append(d)
+        self.resolved["controllers"] = dumps
+        return out, rho0s
+
+    # -- the whole scenario ----------------------------------------------------------
+    def build(self, source):
+        from ..controllers import ImpedanceTask
+        from ..profiles import Constant
+
+        p = self.p
+        info = p["scenario"] or S.ScenarioInfo()
+        seed = info.seed if self.seed_override is None else self.seed_override
+        if not (isinstance(seed, int) and 0 <= seed <= 2**32 - 1) or isinstance(seed, bool):
+            self.err(f"seed: expected an integer in [0, 2^32 - 1], got {seed!r}")
+            seed = 0
+        self.seed = seed
+        name = info.name or safe_name(self.default_name)
+        self.resolved["scenario"] = dump(info) | {"name": name, "seed": seed}
+        try:
+            plant = self.robot()
+        except Skip:
+            return None  # nothing else can be checked without the robot's dimensions
+        self.n = n = plant.n_dof
+        try:
+            nominal_rho, plant_params = self.nominal(plant)
+        except Skip:
+            nominal_rho, plant_params = plant.parameters(), None
+        built = {}
+        for sec, kind in (("trajectory", "vector"), ("stiffness", "stiffness"),
+                          ("damping", "damping"), ("load", "load")):
+            spec = p[sec]
+            if spec is None:
+                continue
+            try:
+                prof, d = self.profile(sec, spec, kind)
+                if sec == "load":
+                    if self.sign != 1 and spec.shape != "paper":
+                        prof = scaled(prof, self.sign)
+                    d = {"sign": self.sign} | d
+                built[sec] = prof
+                self.resolved[sec] = d
+            except Skip:
+                built[sec] = None
+        ctrls, rho0s = {}, {}
+        try:
+            ctrls, rho0s = self.controllers(plant, nominal_rho, p["damping"] is not None)
+        except Skip:
+            pass
+        q0 = dq0 = None
+        ini = p["initial"]
+        if ini is not None:
+            try:
+                if not isinstance(ini.q, str):
+                    q0 = self.vector("initial.q", ini.q, n)
+            except Skip:
+                pass
+            try:
+                dq0 = self.vector("initial.dq", ini.dq, n)
+            except Skip:
+                pass
+            self.resolved["initial"] = dump(ini)
+        sim = self.simulation(plant, len(ctrls) or 1)
+        windows = self.windows(sim)
+        log = p["log"] or S.LogSpec()
+        signals = S.SIGNALS if log.signals == "all" else tuple(dict.fromkeys(("t",) +
+                                                                             tuple(log.signals)))
+        self.resolved["log"] = dump(log)
+        if self.errors:
+            return None
+        try:
+            task = ImpedanceTask(built["trajectory"], built["stiffness"], built.get("damping"))
+        except TvicError as exc:
+            self.err(f"trajectory/stiffness: {exc}")
+            return None
+        load = built.get("load") or Constant(np.zeros(n))
+        order = ["scenario", "robot", "controllers", "trajectory", "stiffness", "damping", "load",
+                 "initial", "simulation", "log", "metrics"]
+        resolved = {k: self.resolved[k] for k in order if k in self.resolved}
+        return dict(name=name, description=info.description, seed=seed, resolved=resolved,
+                    plant=plant, task=task, load=load, controllers=ctrls, rho0=rho0s,
+                    nominal_rho=nominal_rho, q0=q0, dq0=dq0, plant_params=plant_params,
+                    sim=sim, windows=windows, log_signals=signals, log_every=log.every,
+                    base_dir=self.base, source=source)
+
+    def simulation(self, plant, n_ctrl):
+        s = self.p["simulation"]
+        if s is None:
+            return {}
+        if "simulation" in self.lenient:  # its errors are reported; the horizon is known
+            return {"horizon": s.horizon}
+        self.resolved["simulation"] = dump(s)
+        try:
+            n_steps = V.whole_steps(s.horizon, s.dt)
+        except TvicError as exc:
+            self.err(f"simulation.horizon: expected a whole number of steps dt = {s.dt} s, "
+                     f"got horizon = {s.horizon} s ({exc.expected})")
+            return {}
+        if s.control == "continuous" and s.control_period is not None:
+            self.err("simulation.control_period: expected no control_period with "
+                     f"control = 'continuous' (use control = 'sampled'), got {s.control_period}")
+        if s.control_period is not None:
+            k = round(s.control_period / s.dt)
+            if k < 1 or abs(k * s.dt - s.control_period) > 1e-9 * s.control_period:
+                self.err(f"simulation.control_period: expected a whole multiple of dt = {s.dt} "
+                         f"s, got {s.control_period}")
+        if s.method == "scipy" and s.control != "continuous":
+            self.err("simulation.method: expected 'rk4' with control = 'sampled', got 'scipy'")
+        if s.backend == "compiled" and plant.kernels is None:
+            self.err(f"simulation.backend: expected 'auto' or 'python' for robot "
+                     f"'{plant.name}' (no compiled kernels), got 'compiled'")
+        n, p = plant.n_dof, plant.n_params
+        per_sample = 8 * (8 * n + p + 3 + 2 * n * n)
+        total = (n_steps + 1) * per_sample * n_ctrl
+        if total > MAX_LOG_BYTES:
+            self.err(f"simulation.horizon: {n_steps} steps of dt = {s.dt} s would log "
+                     f"{total / 1e9:.3g} GB for {n_ctrl} controller(s); expected at most "
+                     f"{MAX_LOG_BYTES / 1e9:.3g} GB (shorten the horizon or enlarge dt)")
+        sim = {"horizon": s.horizon, "dt": s.dt, "control": s.control,
+               "control_period": s.control_period, "method": s.method, "backend": s.backend}
+        if s.method == "scipy":
+            sim.update(rtol=s.rtol, atol=s.atol)
+        return sim
+
+    def windows(self, sim):
+        m = self.p["metrics"] or S.MetricsSpec()
+        T = sim.get("horizon")
+        out = [("all", 0.0, T if T is not None else math.inf)]
+        names = {"all"}
+        for i, w in enumerate(m.windows):
+            key = f"metrics.windows[{i}]"
+            if w.name in names:
+                self.err(f"{key}.name: expected a unique name other than 'all', got {w.name!r}")
+                continue
+            names.add(w.name)
+            if not w.end > w.start:
+                self.err(f"{key}.end: expected a time > start = {w.start} [s], got {w.end}")
+                continue
+            if T is not None and w.end > T * (1 + 1e-12):
+                self.err(f"{key}.end: expected a time <= horizon = {T} [s], got {w.end}")
+                continue
+            out.append((w.name, w.start, w.end))
+        self.resolved["metrics"] = dump(m)
+        return out
+
+
+def numeric_row(row) -> bool:
+    try:
+        [float(c) for c in row]
+        return True
+    except ValueError:
+        return False
+
+
+def safe_name(stem: str) -> str:
+    import re
+
+    s = re.sub(r"[^A-Za-z0-9_.-]", "_", stem)[:40]
+    return s if s and s[0].isalpha() else ("s" + s)[:40]
+
+
+def mat(a) -> str:
+    a = np.asarray(a)
+    if a.size <= 9:
+        return np.array2string(a, precision=4, separator=", ").replace("\n", "")
+    return f"a matrix of shape {a.shape}"
+
+
+def renamed(ctrl, label):
+    import dataclasses
+
+    return dataclasses.replace(ctrl, name=label)
+
+
+def scaled(prof, factor):
+    """``factor * prof`` (a load sign) as a Profile with the scaled signal."""
+    return ScaledProfile(prof, float(factor))
+
+
+class ScaledProfile(Profile):
+    """``factor * base`` for a profile ``base`` (exact: the signal's coefficients scaled)."""
+
+    def __init__(self, base, factor: float):
+        self.base, self.factor = base, float(factor)
+
+    def _build_signal(self):
+        s = self.base.signal
+        sins = s.sins.copy()
+        sins[..., 0] *= self.factor
+        return type(s)(s.breaks, s.origins, np.ascontiguousarray(s.poly * self.factor),
+                       np.ascontiguousarray(sins), s.shape)
