@@ -274,6 +274,7 @@ class PiecewiseLinear(Profile):
                                   f"shape {v.shape}")
         if np.any(np.diff(t) <= 0):
             raise ValidationError("times", "strictly increasing times", t)
+        _finite_rates(t, v, 1)
         object.__setattr__(self, "times", t)
         object.__setattr__(self, "values", v)
 
@@ -286,6 +287,21 @@ class PiecewiseLinear(Profile):
             pieces.append((t[i + 1], t[i], np.stack([v[i], slope], axis=1), z))
         pieces.append((np.inf, t[-1], v[-1][:, None], z))
         return _make_signal(pieces, self.values.shape[1:])
+
+
+def _finite_rates(t, v, power: int, factor: float = 1.0):
+    """Refuse waypoints so close for their change of value that the interpolation's
+    coefficients ``factor |v_{i+1} - v_i| / (t_{i+1} - t_i)^power`` overflow."""
+    if t.size < 2:
+        return
+    dv = np.abs(np.diff(v.reshape(t.size, -1), axis=0)).max(axis=1)
+    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+        rate = factor * dv / np.diff(t) ** power
+    if not np.all(np.isfinite(rate)):
+        i = int(np.argmin(np.isfinite(rate)))
+        raise ValidationError("times", "waypoints far enough apart that the interpolation is "
+                              f"finite (|dv| / dt^{power} overflows between t = {t[i]!r} and "
+                              f"{t[i + 1]!r} s)", t)
 
 
 @dataclass(frozen=True, eq=False)
@@ -302,6 +318,7 @@ class MinimumJerk(Profile):
 
     def __post_init__(self):
         PiecewiseLinear.__post_init__(self)  # same checks
+        _finite_rates(self.times, self.values, 5, factor=15.0)
 
     def _build_signal(self):
         t, v = self.times, self.values.reshape(self.times.size, -1)

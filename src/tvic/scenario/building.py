@@ -257,8 +257,10 @@ class Builder:
                 M = np.diag(values[i]) if values.ndim == 2 else values[i]
                 self.check_spd(f"{src} at t = {times[i]} s", M, kind)
         cls = P.MinimumJerk if spec.interpolation == "minimum_jerk" else P.PiecewiseLinear
-        prof = cls(times, values) if values.ndim == 3 or kind not in ("stiffness", "damping") \
-            else P.Diagonal(cls(times, values))
+        with self.library(key):  # finite rates between waypoints: the library's rule
+            prof = cls(times, values) if values.ndim == 3 or kind not in ("stiffness",
+                                                                          "damping") \
+                else P.Diagonal(cls(times, values))
         d = {k: v for k, v in d.items() if k != "csv"}
         d["times"] = times.tolist()
         d["values"] = values.tolist()
@@ -502,7 +504,10 @@ class Builder:
         if s.control == "continuous" and s.control_period is not None:
             self.err("simulation.control_period: expected no control_period with "
                      f"control = 'continuous' (use control = 'sampled'), got {s.control_period}")
-        if s.control_period is not None:
+        if s.control_period is not None and not s.control_period <= s.horizon:
+            self.err(f"simulation.control_period: expected a period <= horizon = {s.horizon} "
+                     f"[s], got {s.control_period}")
+        elif s.control_period is not None:
             k = round(s.control_period / s.dt)
             if k < 1 or abs(k * s.dt - s.control_period) > 1e-9 * s.control_period:
                 self.err(f"simulation.control_period: expected a whole multiple of dt = {s.dt} "
