@@ -138,7 +138,7 @@ def test_estimates_figure_draws_the_true_rho_and_summarises_many_parameters(stud
     r.meta["rho_true"] = rho.tolist()
     s.results = {"mrac": r}
     fig = SP._estimates(s, [], [])
-    assert len(fig.axes) == 1 and "relative error of the 70 parameter" in fig.axes[0].get_title()
+    assert len(fig.axes) == 1 and "relative error of the 70 parameter" in fig._suptitle.get_text()
     y = fig.axes[0].get_lines()[0].get_ydata()
     # ||rho_hat - rho|| / ||rho|| = 1 - k/(n-1) exactly for this estimate
     assert y[0] == pytest.approx(1.0) and y[n // 2] == pytest.approx(1 - (n // 2) / (n - 1))

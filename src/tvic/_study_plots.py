@@ -110,8 +110,10 @@ def _estimates(s, sp, ev):
     if p > MAX_PARAMETER_LINES:
         if rho is None:
             return None
-        return P.fig_parameter_error(rs, rho, _title(s, f"relative error of the {p} parameter "
-                                                     "estimates"), sp, ev)
+        payload = any(lab == "payload picked up" for _, lab in ev)
+        what = f"relative error of the {p} parameter estimates" + (
+            "\n(against the true rho without the payload)" if payload else "")
+        return P.fig_parameter_error(rs, rho, _title(s, what), sp, ev)
     names = r0.meta.get("parameter_names") or [f"rho{i + 1}" for i in range(p)]
     labels = [n.split(" [")[0] for n in names]
     unit = f"[{names[0].split(' [')[1]}" if " [" in names[0] else "[model units]"

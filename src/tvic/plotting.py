@@ -47,7 +47,8 @@ def scale_axis(ax, values) -> str:
         return "linear"
     hi, typ = float(a.max()), float(np.percentile(a, 50))
     if hi > 0 and hi > SYMLOG_RATIO * typ:
-        ax.set_yscale("symlog", linthresh=max(typ, hi * 1e-12, 1e-300))
+        lin = 10.0 ** np.floor(np.log10(max(typ, hi * 1e-12, 1e-300)))  # a round threshold
+        ax.set_yscale("symlog", linthresh=lin, linscale=1.5)
         ax.text(0.005, 0.99, "symmetric-log axis", transform=ax.transAxes, fontsize=6,
                 va="top", color="0.4")
         return "symlog"
@@ -153,16 +154,22 @@ def fig_parameter_error(results: dict, rho_true, title="Parameter error", spans=
     readable summary for robots with many parameters), log scale."""
     plt = pyplot()
     rho = np.asarray(rho_true, dtype=float)
-    fig, ax = plt.subplots(figsize=(7.5, 3.2))
+    fig, ax = plt.subplots(figsize=(7.5, 3.4))
+    fig.suptitle(title)
     shade(ax, spans)
     mark_events(ax, events)
+    errs = []
     for name, r in results.items():
         err = np.linalg.norm(drawable(r.signals["rho_hat"]) - rho, axis=1) / \
             max(float(np.linalg.norm(rho)), 1e-300)
-        ax.semilogy(r.t, np.maximum(err, 1e-16), lw=1.0, label=name)
+        errs.append(err)
+        ax.plot(r.t, np.maximum(err, 1e-16), lw=1.0, label=name)
+    pos = np.concatenate(errs)
+    pos = pos[np.isfinite(pos) & (pos > 0)]
+    if pos.size and pos.max() > 10 * pos.min():  # a log axis only for a wide range
+        ax.set_yscale("log")
     ax.set_ylabel(r"$\|\hat\rho - \rho\| / \|\rho\|$")
     ax.set_xlabel("t [s]")
-    ax.set_title(title)
     ax.grid(alpha=0.3)
     _legend(ax, len(results) + 1)
     fig.tight_layout()

@@ -192,15 +192,22 @@ def metric_table(study, title=None):
                                            study.metrics["windows"].items())
     if wide:
         caption += "; per cell: the largest |value| over the joints (jK: joint K)"
-    t = Table(title=escape(title or f"{study.name}: metrics per joint"), caption=escape(caption))
-    t.add_column("controller", overflow="fold")
-    t.add_column("window", overflow="fold")
-    t.add_column("status", overflow="fold")
+    from rich import box
+
+    rows = study.metric_rows()
+    show_status = any(status != "ok" for _, _, status, _ in rows) or bool(
+        getattr(study, "not_run", {}))
+    t = Table(title=escape(title or f"{study.name}: metrics per joint"), caption=escape(caption),
+              box=box.SIMPLE_HEAD)
+    t.add_column("controller", no_wrap=True, overflow="ellipsis")
+    t.add_column("window", no_wrap=True, overflow="ellipsis")
+    if show_status:
+        t.add_column("status", no_wrap=True)
     for c in cols:
         t.add_column(escape(f"{c}\n[{METRIC_UNITS[c]}]"), no_wrap=True)
-    for label, win, status, m in study.metric_rows():
-        t.add_row(escape(label), escape(win), status if status == "ok" else f"[red]{status}[/]",
-                  *[_vec(m.get(c), wide) for c in cols])
+    for label, win, status, m in rows:
+        st = [status if status == "ok" else f"[red]{status}[/]"] if show_status else []
+        t.add_row(escape(label), escape(win), *st, *[_vec(m.get(c), wide) for c in cols])
     for label, why in getattr(study, "not_run", {}).items():
         t.add_row(escape(label), "-", "[red]interrupted[/]", *(["-"] * len(cols)))
     return t
@@ -216,7 +223,7 @@ def _vec(v, worst=False):
         return "-"
     if worst:
         j, x = max(vals, key=lambda jx: abs(jx[1]))
-        return f"{x:.4g} (j{j})"
+        return f"{x:.3g} (j{j})"
     return "\n".join(f"j{j} {x:.4g}" for j, x in vals)
 
 
