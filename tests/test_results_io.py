@@ -315,3 +315,30 @@ def test_interrupted_run_saves_what_it_computed(tmp_path, sig, code):
         assert 1 < n < 300_001
         assert np.all(np.isfinite(study["mrac"].signals["q"]))
     assert _cli("plot", out, "-q").exit_code == 0
+
+
+def test_leftovers_of_a_killed_writer_are_cleaned_and_an_old_result_restored(tmp_path):
+    sc = _scenario(tmp_path)
+    out = tmp_path / "r"
+    assert _cli("simulate", sc, "--out", out, "-q", "--no-figures").exit_code == 0
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True).stdout.strip()  # a pid now unused
+    # killed mid-overwrite: the old result moved aside, the new one half written
+    os.rename(out, tmp_path / f".r.old-{dead}")
+    (tmp_path / f".r.tmp-{dead}").mkdir()
+    (tmp_path / f".r.tmp-{dead}" / "signals.npz").write_bytes(b"half")
+    res = _cli("simulate", sc, "--out", out, "-q", "--no-figures")
+    assert res.exit_code == 2 and "--overwrite" in res.output  # the old result is back
+    assert not (tmp_path / f".r.tmp-{dead}").exists()
+    assert not (tmp_path / f".r.old-{dead}").exists()
+    _io.verify(out)  # the old result is back, complete
+    assert StudyResult.load(out).labels == ["mrac", "comparison"]
+
+
+def test_plot_of_a_reproduction_names_its_studies(tmp_path):
+    root = tmp_path / "rep"
+    (root / "as_written").mkdir(parents=True)
+    _io.write_manifest(root / "as_written", {})
+    _io.write_manifest(root, {"kind": "reproduction"})
+    res = _cli("plot", root)
+    assert res.exit_code == 2 and "is a reproduction" in res.output and "as_written" in res.output

@@ -36,7 +36,7 @@ from typing import Callable
 from .errors import OutputError, ResultFileError, ResultLockedError
 
 __all__ = ["atomic_write", "MANIFEST", "is_result", "verify", "check_location", "prepare",
-           "publish", "Target", "next_run_folder", "LATEST", "write_manifest", "refresh_manifest"]
+           "publish", "Target", "next_run_folder", "LATEST", "write_manifest", "refresh_manifest", "json_default"]
 
 #: Name of the manifest of a result folder.
 MANIFEST = "manifest.json"
@@ -45,6 +45,18 @@ LATEST = "latest"
 #: Files that mark a folder written by older tvic versions (no manifest).
 _LEGACY = ("metrics.json", "runs.json")
 _RUN = re.compile(r"^\d{3,}$")
+
+
+def json_default(o):
+    """JSON for what results hold besides plain types: arrays as lists, numpy scalars as
+    numbers, anything else as its string."""
+    import numpy as np
+
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    return str(o)
 
 
 def atomic_write(path, data) -> Path:
@@ -291,6 +303,9 @@ def prepare(folder, key: str = "--out", *, overwrite: bool = False, need_bytes: 
 
     Raises :class:`~tvic.errors.ResultLockedError` when another process writes it.
     """
+    if "\x00" not in os.fspath(folder):
+        with _suppress():
+            _remove_stale(Path(os.path.abspath(os.fspath(folder))))
     folder = check_location(folder, key, overwrite=overwrite, need_bytes=need_bytes)
     if folder.is_symlink():  # e.g. results/NAME/latest: the run folder it points at
         folder = folder.resolve()
@@ -380,6 +395,30 @@ def publish(target: Target, write: Callable[[Path], dict | None]) -> Path:
     if target.latest is not None:
         _point(target.latest, folder.name)
     return folder
+
+
+def _remove_stale(folder: Path) -> None:
+    """Staging and moved-aside folders of ``folder`` left by a process that was killed
+    (SIGKILL, power loss; its pid is gone): a staging folder is removed, an old result moved
+    aside for an overwrite is put back when the new one never arrived."""
+    for p in folder.parent.glob(f".{folder.name}.*-*"):
+        kind, _, pid = p.name[len(folder.name) + 2:].partition("-")
+        if kind not in ("tmp", "old") or not pid.isdigit() or not p.is_dir():
+            continue
+        try:
+            os.kill(int(pid), 0)
+            alive = int(pid) != os.getpid()
+        except ProcessLookupError:
+            alive = False
+        except PermissionError:
+            alive = True
+        if alive:
+            continue
+        if kind == "old" and not folder.exists():
+            with _suppress():  # killed between the two renames: the old result comes back
+                os.rename(p, folder)
+                continue
+        shutil.rmtree(p, ignore_errors=True)
 
 
 def _rescue(write) -> Path | None:

@@ -235,7 +235,7 @@ class StudyResult:
         for a caller that publishes an enclosing folder atomically, as ``tvic reproduce``
         does) and return the entries of its manifest."""
         from . import __version__
-        from ._io import atomic_write
+        from ._io import atomic_write, json_default
         from .scenario.tomlw import dumps
 
         arrays, index = {}, {}
@@ -262,7 +262,7 @@ class StudyResult:
         runs.update({label: {"status": "interrupted", "message": why, "meta": {},
                              "wall_time_s": None} for label, why in self.not_run.items()})
         doc = {"__study__": {"status": self.status, "warnings": list(self.warnings)}} | runs
-        atomic_write(d / "runs.json", json.dumps(doc, indent=2, default=_json_default) + "\n")
+        atomic_write(d / "runs.json", json.dumps(doc, indent=2, default=json_default) + "\n")
         figs = self.plot(d / "figures") if figures else []
         atomic_write(d / "report.md", self.report(figs, d))
         return {"tool": f"tvic {__version__}", "kind": "study", "scenario": self.name,
@@ -383,5 +383,3 @@ def metric_table_markdown(metrics: dict) -> str:
                         + " | ".join(_fmt_vec(m.get(k)) for k in cols) + " |")
     return "\n".join(rows)
 
-
-from .simulation.result import _json_default  # noqa: E402  (one JSON encoder for results)

@@ -40,6 +40,18 @@ def plot(
         err.print(f"[bold red]error:[/] RESULTS: cannot use {escape(repr(str(results)))}: "
                   f"{escape(str(exc))}", soft_wrap=True)
         raise typer.Exit(EXIT_BAD_INPUT)
+    if missing and (results / "manifest.json").is_file():
+        import json
+
+        try:
+            parts = json.loads((results / "manifest.json").read_text()).get("parts", [])
+        except (OSError, ValueError):
+            parts = []
+        if parts:
+            err.print(f"[bold red]error:[/] {escape(str(results))!r} is a reproduction; plot one "
+                      f"of its studies: {', '.join(escape(str(results / p)) for p in parts)}",
+                      soft_wrap=True)
+            raise typer.Exit(EXIT_BAD_INPUT)
     if missing:
         err.print(f"[bold red]error:[/] {escape(str(results))!r} is not a tvic result directory "
                   f"(missing {', '.join(missing)}; write one with `tvic simulate`)", soft_wrap=True)
