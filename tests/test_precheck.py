@@ -14,7 +14,7 @@ def test_simulate_warns_before_running_the_paper_scenario(tmp_path):
     r = CliRunner().invoke(app, args)
     assert r.exit_code == 0, r.output
     assert "warning:" in r.output and "K_D" in r.output and "-11.79" in r.output
-    r = CliRunner().invoke(app, args + ["--no-precheck"])
+    r = CliRunner().invoke(app, args + ["--no-precheck", "--overwrite"])  # same -o folder
     assert r.exit_code == 0 and "warning:" not in r.output
 
 

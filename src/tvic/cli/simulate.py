@@ -305,10 +305,19 @@ def simulate(
                 if not quiet:
                     for msg in warns:
                         err.print(f"[bold yellow]warning:[/] {escape(msg)}", soft_wrap=True)
+                from ..errors import TvicWarning
+
                 with warnings.catch_warnings(record=True) as caught:
-                    warnings.simplefilter("always")
+                    warnings.simplefilter("always", TvicWarning)
+                    warnings.simplefilter("always", RuntimeWarning)
                     study = run_with_progress(sc, con, quiet)
-                during = [f"{w.category.__name__}: {w.message}" for w in caught]
+                ours = (TvicWarning, RuntimeWarning)
+                if not quiet:  # another library's warning: shown as Python would show it
+                    for w in caught:
+                        if not issubclass(w.category, ours):
+                            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+                during = [f"{w.category.__name__}: {w.message}" for w in caught
+                          if issubclass(w.category, ours)]
                 warns += list(dict.fromkeys(during))
                 if not quiet:
                     for msg in dict.fromkeys(during):
