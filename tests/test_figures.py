@@ -138,7 +138,7 @@ def test_estimates_figure_draws_the_true_rho_and_summarises_many_parameters(stud
     r.meta["rho_true"] = rho.tolist()
     s.results = {"mrac": r}
     fig = SP._estimates(s, [], [])
-    assert len(fig.axes) == 1 and "relative error of the 70 parameter" in fig._suptitle.get_text()
+    assert len(fig.axes) == 1 and "the 70 parameter estimates: relative error" in fig._suptitle.get_text()
     y = fig.axes[0].get_lines()[0].get_ydata()
     # ||rho_hat - rho|| / ||rho|| = 1 - k/(n-1) exactly for this estimate
     assert y[0] == pytest.approx(1.0) and y[n // 2] == pytest.approx(1 - (n // 2) / (n - 1))
@@ -160,3 +160,28 @@ def test_titles_name_the_variant(study):
     fig = SP._positions(s, [], [])
     assert fig._suptitle.get_text().startswith("figs (opposite sign):")
     P.pyplot().close("all")
+
+
+def test_torque_prediction_error_is_the_inverse_dynamics_difference(study):
+    """||Y(q, dq, dq, ddq)(rho_hat - rho)|| against M(q; rho) ddq + C(q, dq; rho) dq computed
+    with each parameter vector (the 2R of the study, g = 0), ddq by central differences."""
+    from tvic.models import Planar2R
+
+    rs = {"mrac": study["mrac"]}
+    truth, tau = SP.model_errors(study, rs, n_points=7)
+    r = study["mrac"]
+    plant = Planar2R.paper()
+    np.testing.assert_allclose(truth["mrac"], np.broadcast_to(plant.parameters(),
+                                                              r.signals["rho_hat"].shape))
+    t_k, err = tau["mrac"]
+    assert len(t_k) == 7
+    for tk, e in zip(t_k, err):
+        i = int(np.argmin(np.abs(r.t - tk)))
+        q, dq = r.signals["q"][i], r.signals["dq"][i]
+        ddq = (r.signals["dq"][i + 1] - r.signals["dq"][i - 1]) / (r.t[i + 1] - r.t[i - 1])
+
+        def tau_of(rho):
+            return plant.mass_matrix(q, rho) @ ddq + plant.coriolis(q, dq, rho) @ dq
+
+        ref = np.linalg.norm(tau_of(r.signals["rho_hat"][i]) - tau_of(plant.parameters()))
+        assert e == pytest.approx(ref, rel=1e-9, abs=1e-12)

@@ -110,10 +110,17 @@ def _estimates(s, sp, ev):
     if p > MAX_PARAMETER_LINES:
         if rho is None:
             return None
+        truth, tau_err = rho, None
+        try:
+            truth, tau_err = model_errors(s, rs)
+        except Exception:  # noqa: BLE001 - no model to rebuild: the parameter error alone
+            pass
         payload = any(lab == "payload picked up" for _, lab in ev)
-        what = f"relative error of the {p} parameter estimates" + (
-            "\n(against the true rho without the payload)" if payload else "")
-        return P.fig_parameter_error(rs, rho, _title(s, what), sp, ev)
+        what = f"the {p} parameter estimates: relative error" + (
+            " and torque prediction error" if tau_err else "") + (
+            "\n(against the true rho without the payload)" if payload and truth is rho
+            else "")
+        return P.fig_parameter_error(rs, truth, _title(s, what), sp, ev, torque_error=tau_err)
     names = r0.meta.get("parameter_names") or [f"rho{i + 1}" for i in range(p)]
     labels = [n.split(" [")[0] for n in names]
     unit = f"[{names[0].split(' [')[1]}" if " [" in names[0] else "[model units]"
@@ -121,6 +128,35 @@ def _estimates(s, sp, ev):
                         _title(s, "parameter estimates (dashed: true value)"
                                if rho is not None else "parameter estimates"),
                         sp, columns_label=labels, events=ev, reference=rho)
+
+
+def model_errors(study, runs, n_points: int = 300):
+    """``({label: true rho at every sample}, {label: (t, ||Y(q, dq, dq, ddq) (rho_hat -
+    rho(t))||)})``: the true parameters along each run (with a payload schedule) and the error
+    of the inverse-dynamics torque predicted with the estimate [Nm], at ``n_points`` samples
+    (ddq by central differences of the logged dq). The plant is rebuilt from the resolved
+    scenario; errors propagate (the caller draws the parameter error alone)."""
+    import copy
+
+    from .scenario import parse_scenario
+
+    sc = parse_scenario(copy.deepcopy(study.scenario))
+    plant, sched = sc.plant, sc.plant_params
+    truth, tau = {}, {}
+    for label, r in runs.items():
+        t = r.signals["t"]
+        rho_t = np.array([sched(ti) for ti in t]) if sched is not None else \
+            np.broadcast_to(plant.parameters(), r.signals["rho_hat"].shape)
+        truth[label] = rho_t
+        if not {"q", "dq"} <= set(r.signals) or t.size < 3:
+            continue
+        q, dq, rh = r.signals["q"], r.signals["dq"], r.signals["rho_hat"]
+        k = np.unique(np.linspace(1, t.size - 2, min(n_points, t.size - 2)).astype(int))
+        ddq = (dq[k + 1] - dq[k - 1]) / (t[k + 1] - t[k - 1])[:, None]
+        err = np.array([np.linalg.norm(plant.regressor(q[i], dq[i], dq[i], a) @ (rh[i] - rho_t[i]))
+                        for i, a in zip(k, ddq)])
+        tau[label] = (t[k], err)
+    return truth, tau
 
 
 def _stiffness(s, sp, ev):

@@ -149,19 +149,30 @@ def fig_signal(results: dict, key: str, ylabel: str, title: str, spans=None, xli
 
 
 def fig_parameter_error(results: dict, rho_true, title="Parameter error", spans=None,
-                        events=None):
+                        events=None, torque_error=None):
     """The relative parameter error ||rho_hat - rho|| / ||rho|| of each result over time (a
-    readable summary for robots with many parameters), log scale."""
+    readable summary for robots with many parameters) and, with ``torque_error`` (``{label:
+    (t, err)}``), a second panel with the torque prediction error of the estimate [Nm].
+
+    ``rho_true`` is a vector, or ``{label: (n_samples, p) array}`` when the true parameters
+    change along the run (a payload).
+    """
     plt = pyplot()
-    rho = np.asarray(rho_true, dtype=float)
-    fig, ax = plt.subplots(figsize=(7.5, 3.4))
+    n_ax = 2 if torque_error else 1
+    fig, axes = plt.subplots(n_ax, 1, figsize=(7.5, 1.4 + 2.2 * n_ax), sharex=True,
+                             squeeze=False)
+    axes = axes[:, 0]
     fig.suptitle(title)
-    shade(ax, spans)
-    mark_events(ax, events)
+    for a in axes:
+        shade(a, spans, label=a is axes[0])
+        mark_events(a, events, text=a is axes[0])
+    ax = axes[0]
     errs = []
     for name, r in results.items():
+        rho = np.asarray(rho_true[name] if isinstance(rho_true, dict) else rho_true, dtype=float)
+        scale = np.linalg.norm(rho, axis=-1)
         err = np.linalg.norm(drawable(r.signals["rho_hat"]) - rho, axis=1) / \
-            max(float(np.linalg.norm(rho)), 1e-300)
+            np.maximum(scale, 1e-300)
         errs.append(err)
         ax.plot(r.t, np.maximum(err, 1e-16), lw=1.0, label=name)
     pos = np.concatenate(errs)
@@ -169,8 +180,18 @@ def fig_parameter_error(results: dict, rho_true, title="Parameter error", spans=
     if pos.size and pos.max() > 10 * pos.min():  # a log axis only for a wide range
         ax.set_yscale("log")
     ax.set_ylabel(r"$\|\hat\rho - \rho\| / \|\rho\|$")
-    ax.set_xlabel("t [s]")
     ax.grid(alpha=0.3)
+    if torque_error:
+        a2 = axes[1]
+        vals = []
+        for name, (t, e) in torque_error.items():
+            y = drawable(e)
+            vals.append(y)
+            a2.plot(t, y, lw=1.0, label=name)
+        scale_axis(a2, vals)
+        a2.set_ylabel(r"$\|Y(\hat\rho - \rho)\|$ [Nm]")
+        a2.grid(alpha=0.3)
+    axes[-1].set_xlabel("t [s]")
     _legend(ax, len(results) + 1)
     fig.tight_layout()
     return fig
