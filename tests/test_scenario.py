@@ -489,3 +489,23 @@ def test_user_guide_first_example_is_valid():
     block = text.split("```toml\n", 1)[1].split("```", 1)[0]
     sc = parse_scenario(tomllib.loads(block))
     assert list(sc.controllers) == ["mrac", "comparison"] and sc.sim["horizon"] == 10.0
+
+
+def test_every_profile_shape_and_controller_type_has_a_builder():
+    from tvic.controllers import CONTROLLERS
+    from tvic.scenario.building import CONTROLLER_BUILDERS, PROFILE_BUILDERS
+
+    assert set(PROFILE_BUILDERS) == set(S_PROFILE_SPECS())
+    assert set(CONTROLLER_BUILDERS) == set(S_CONTROLLER_SPECS()) == set(CONTROLLERS)
+
+
+def S_PROFILE_SPECS():
+    from tvic.scenario import schema as S
+
+    return S.PROFILE_SPECS
+
+
+def S_CONTROLLER_SPECS():
+    from tvic.scenario import schema as S
+
+    return S.CONTROLLER_SPECS

@@ -22,7 +22,8 @@ from . import schema as S
 from .messages import got, library_error, short
 from .reading import read_text
 
-__all__ = ["Builder", "Skip", "MAX_LOG_BYTES", "MAX_DOF", "ScaledProfile"]
+__all__ = ["Builder", "Skip", "MAX_LOG_BYTES", "MAX_DOF", "ScaledProfile", "PROFILE_BUILDERS",
+           "CONTROLLER_BUILDERS"]
 
 #: Largest total memory of the logged signals of one scenario run (all controllers) [bytes].
 MAX_LOG_BYTES = 2_000_000_000
@@ -128,77 +129,12 @@ class Builder:
 
     # -- profiles --------------------------------------------------------------------
     def profile(self, key, spec, kind, depth=0):
-        """(Profile, resolved dict); kind is 'vector', 'stiffness', 'damping' or 'load'."""
-        from .. import paper
-        from .. import profiles as P
-
-        n = self.n
-        matrix = kind in ("stiffness", "damping")
-        d = dump(spec)
+        """(Profile, resolved dict) of a profile spec, by the builder of its shape
+        (:data:`PROFILE_BUILDERS`); kind is 'vector', 'stiffness', 'damping' or 'load'."""
         if depth > S.MAX_DEPTH:
             self.err(f"{key}: expected piecewise profiles nested at most {S.MAX_DEPTH} deep")
             raise Skip
-        shape = spec.shape
-        if shape == "paper":
-            if n != 2:
-                self.err(f"{key}: shape 'paper' needs a 2-joint robot, got {n} joints")
-                raise Skip
-            table = {"stiffness": paper.paper_stiffness, "vector": paper.paper_trajectory,
-                     "load": lambda: paper.paper_load(float(self.sign))}
-            if kind not in table:
-                self.err(f"{key}: shape 'paper' is defined for stiffness, trajectory and load "
-                         f"only (the paper's damping is (32), set by the controller)")
-                raise Skip
-            return table[kind](), d
-        if shape == "constant":
-            v = self.matrix(key + ".value", spec.value, n, spd=False) if matrix else \
-                self.vector(key + ".value", spec.value, n)
-            self.check_spd(key + ".value", v, kind)
-            return P.Constant(v), d
-        if shape == "sinusoid":
-            if (spec.omega is None) == (spec.frequency is None):
-                self.err(f"{key}: expected exactly one of 'omega' [rad/s] and 'frequency' [Hz]")
-                raise Skip
-            off = self.vector(key + ".offset", spec.offset, n)
-            amp = self.vector(key + ".amplitude", spec.amplitude, n)
-            if spec.omega is not None:
-                om = self.vector(key + ".omega", spec.omega, n)
-            else:
-                om = 2.0 * np.pi * self.vector(key + ".frequency", spec.frequency, n)
-            ph = self.vector(key + ".phase", spec.phase, n)
-            if matrix:
-                low = off - np.abs(amp)
-                if not np.all(low > 0):
-                    j = int(np.argmin(low))
-                    self.err(f"{key}: expected offset - |amplitude| > 0 on every diagonal entry "
-                             f"({kind} positive definite at all t), got {low[j]:.6g} on entry {j}")
-                    raise Skip
-                return P.Diagonal(P.Sinusoid(off, amp, om, ph)), d
-            return P.Sinusoid(off, amp, om, ph), d
-        if shape == "step":
-            v = self.vector(key + ".value", spec.value, n)
-            if matrix:
-                self.err(f"{key}: shape 'step' is zero outside its window, and {kind} must be "
-                         f"positive definite at all t (use 'piecewise' of constants)")
-                raise Skip
-            with self.library(key):  # t_off > t_on is the library's rule
-                return P.Step(v, spec.t_on, np.inf if spec.t_off is None else spec.t_off), d
-        if shape == "waypoints":
-            return self.waypoints(key, spec, kind, d)
-        if shape == "piecewise":
-            built, dumps, ok = [], [], True
-            for i, piece in enumerate(spec.pieces):
-                try:
-                    pr, pd = self.profile(f"{key}.pieces[{i}]", piece, kind, depth + 1)
-                    built.append(pr)
-                    dumps.append(pd)
-                except Skip:
-                    ok = False
-            if not ok:
-                raise Skip
-            with self.library(key):  # ends increasing, one fewer than pieces: the library's
-                return P.Piecewise(tuple(spec.ends), tuple(built)), d | {"pieces": dumps}
-        raise AssertionError(shape)  # pragma: no cover - the schema lists every shape
+        return PROFILE_BUILDERS[spec.shape](self, key, spec, kind, depth)
 
     def check_spd(self, key, value, kind):
         if kind not in ("stiffness", "damping"):
@@ -342,8 +278,8 @@ class Builder:
 
     # -- controllers -----------------------------------------------------------------
     def controllers(self, plant, nominal_rho, has_damping):
-        from ..controllers import CONTROLLERS
-
+        """The controllers by label, each built by the builder of its type
+        (:data:`CONTROLLER_BUILDERS`), and their initial estimates."""
         specs = self.p["controllers"]
         if specs is None:
             raise Skip
@@ -365,38 +301,8 @@ class Builder:
             labels.append(label)
             d = dump(s) | {"label": label}
             try:
-                ctor = CONTROLLERS[s.type]
-                if s.type == "mrac":
-                    G = s.Gamma
-                    if np.ndim(G) == 0:
-                        G = float(G)  # > 0: the controller's rule (mapped below)
-                    else:
-                        G = self.matrix(f"{key}.Gamma", G, p, what="Gamma matrix")
-                    if isinstance(s.rho0, str):
-                        rho0 = None if s.rho0 == "zero" else pick[s.rho0].copy()
-                    else:
-                        rho0 = self.vector(f"{key}.rho0", s.rho0, p)
-                    gain = {"true": rho_true, "nominal": nominal_rho, "estimate": None}[s.gain_model]
-                    c = ctor(plant, gamma=s.gamma, Gamma=G, gain_rho=gain,
-                             include_lambda_dot=s.include_lambda_dot,
-                             force_compensation=s.force_compensation, adapt=s.adapt,
-                             mass_floor=s.mass_floor, name=label)
-                elif s.type == "comparison":
-                    rho0 = None
-                    c = ctor(plant, gamma=s.gamma, damping_rho=pick[s.damping_model],
-                             model_rho=pick[s.law_model], alpha=s.alpha)
-                    c = renamed(c, label)
-                else:
-                    rho0 = None
-                    if s.damping_gamma is None and not has_damping:
-                        self.err(f"{key}: a model_based controller needs a [damping] profile "
-                                 f"D(t) or damping_gamma")
-                        continue
-                    H = None if isinstance(s.H, str) else self.matrix(f"{key}.H", s.H, self.n,
-                                                                      what="target inertia H")
-                    c = ctor(plant, model_rho=pick[s.model], H=H, damping_gamma=s.damping_gamma,
-                             damping_rho=pick[s.model] if s.damping_gamma is not None else None,
-                             alpha=s.alpha, name=label)
+                c, rho0 = CONTROLLER_BUILDERS[s.type](self, key, s, label, plant, pick,
+                                                      has_damping)
             except Skip:
                 continue
             except TvicError as exc:
@@ -551,6 +457,150 @@ class Builder:
         self.resolved["metrics"] = dump(m)
         return out
 
+
+
+# --- one builder per profile spec (the shape registry) ----------------------------------
+
+def _is_matrix(kind) -> bool:
+    return kind in ("stiffness", "damping")
+
+
+def build_paper(b, key, spec, kind, depth):
+    """shape = "paper": K(t) of Table 2, q_d(t) of (39), tau_e(t) of (40) with the load sign."""
+    from .. import paper
+
+    if b.n != 2:
+        b.err(f"{key}: shape 'paper' needs a 2-joint robot, got {b.n} joints")
+        raise Skip
+    table = {"stiffness": paper.paper_stiffness, "vector": paper.paper_trajectory,
+             "load": lambda: paper.paper_load(float(b.sign))}
+    if kind not in table:
+        b.err(f"{key}: shape 'paper' is defined for stiffness, trajectory and load only (the "
+              f"paper's damping is (32), set by the controller)")
+        raise Skip
+    return table[kind](), dump(spec)
+
+
+def build_constant(b, key, spec, kind, depth):
+    from .. import profiles as P
+
+    v = b.matrix(key + ".value", spec.value, b.n, spd=False) if _is_matrix(kind) else \
+        b.vector(key + ".value", spec.value, b.n)
+    b.check_spd(key + ".value", v, kind)
+    with b.library(key):
+        return P.Constant(v), dump(spec)
+
+
+def build_sinusoid(b, key, spec, kind, depth):
+    from .. import profiles as P
+
+    n = b.n
+    if (spec.omega is None) == (spec.frequency is None):
+        b.err(f"{key}: expected exactly one of 'omega' [rad/s] and 'frequency' [Hz]")
+        raise Skip
+    off = b.vector(key + ".offset", spec.offset, n)
+    amp = b.vector(key + ".amplitude", spec.amplitude, n)
+    om = b.vector(key + ".omega", spec.omega, n) if spec.omega is not None else \
+        2.0 * np.pi * b.vector(key + ".frequency", spec.frequency, n)
+    ph = b.vector(key + ".phase", spec.phase, n)
+    if _is_matrix(kind):
+        low = off - np.abs(amp)
+        if not np.all(low > 0):
+            j = int(np.argmin(low))
+            b.err(f"{key}: expected offset - |amplitude| > 0 on every diagonal entry ({kind} "
+                  f"positive definite at all t), got {low[j]:.6g} on entry {j}")
+            raise Skip
+    with b.library(key):
+        prof = P.Sinusoid(off, amp, om, ph)
+        return (P.Diagonal(prof) if _is_matrix(kind) else prof), dump(spec)
+
+
+def build_step(b, key, spec, kind, depth):
+    from .. import profiles as P
+
+    v = b.vector(key + ".value", spec.value, b.n)
+    if _is_matrix(kind):
+        b.err(f"{key}: shape 'step' is zero outside its window, and {kind} must be positive "
+              f"definite at all t (use 'piecewise' of constants)")
+        raise Skip
+    with b.library(key):  # t_off > t_on is the library's rule
+        return P.Step(v, spec.t_on, np.inf if spec.t_off is None else spec.t_off), dump(spec)
+
+
+def build_waypoints(b, key, spec, kind, depth):
+    return b.waypoints(key, spec, kind, dump(spec))
+
+
+def build_piecewise(b, key, spec, kind, depth):
+    from .. import profiles as P
+
+    built, dumps, ok = [], [], True
+    for i, piece in enumerate(spec.pieces):
+        try:
+            pr, pd = b.profile(f"{key}.pieces[{i}]", piece, kind, depth + 1)
+            built.append(pr)
+            dumps.append(pd)
+        except Skip:
+            ok = False
+    if not ok:
+        raise Skip
+    with b.library(key):  # ends increasing, one fewer than pieces: the library's rules
+        return P.Piecewise(tuple(spec.ends), tuple(built)), dump(spec) | {"pieces": dumps}
+
+
+#: The builder of each profile shape of :data:`tvic.scenario.schema.PROFILE_SPECS`.
+PROFILE_BUILDERS = {"paper": build_paper, "constant": build_constant,
+                    "sinusoid": build_sinusoid, "step": build_step,
+                    "waypoints": build_waypoints, "piecewise": build_piecewise}
+
+
+# --- one builder per controller spec (the type registry) --------------------------------
+# Each returns (controller, rho_hat(0) or None); ``pick`` maps "true", "nominal" and "zero"
+# to parameter vectors. The constructors validate their arguments; their ValidationErrors
+# are mapped to the controller's key path by the caller.
+
+def build_mrac(b, key, s, label, plant, pick, has_damping):
+    from ..controllers import MRAC
+
+    p = plant.n_params
+    G = float(s.Gamma) if np.ndim(s.Gamma) == 0 else \
+        b.matrix(f"{key}.Gamma", s.Gamma, p, what="Gamma matrix")
+    if isinstance(s.rho0, str):
+        rho0 = None if s.rho0 == "zero" else pick[s.rho0].copy()
+    else:
+        rho0 = b.vector(f"{key}.rho0", s.rho0, p)
+    gain = {"true": pick["true"], "nominal": pick["nominal"], "estimate": None}[s.gain_model]
+    return MRAC(plant, gamma=s.gamma, Gamma=G, gain_rho=gain,
+                include_lambda_dot=s.include_lambda_dot,
+                force_compensation=s.force_compensation, adapt=s.adapt,
+                mass_floor=s.mass_floor, name=label), rho0
+
+
+def build_comparison(b, key, s, label, plant, pick, has_damping):
+    from ..controllers import comparison_controller
+
+    c = comparison_controller(plant, gamma=s.gamma, damping_rho=pick[s.damping_model],
+                              model_rho=pick[s.law_model], alpha=s.alpha)
+    return renamed(c, label), None
+
+
+def build_model_based(b, key, s, label, plant, pick, has_damping):
+    from ..controllers import ModelBased
+
+    if s.damping_gamma is None and not has_damping:
+        b.err(f"{key}: a model_based controller needs a [damping] profile D(t) or "
+              f"damping_gamma")
+        raise Skip
+    H = None if isinstance(s.H, str) else b.matrix(f"{key}.H", s.H, b.n,
+                                                   what="target inertia H")
+    return ModelBased(plant, model_rho=pick[s.model], H=H, damping_gamma=s.damping_gamma,
+                      damping_rho=pick[s.model] if s.damping_gamma is not None else None,
+                      alpha=s.alpha, name=label), None
+
+
+#: The builder of each controller type of :data:`tvic.scenario.schema.CONTROLLER_SPECS`.
+CONTROLLER_BUILDERS = {"mrac": build_mrac, "comparison": build_comparison,
+                       "model_based": build_model_based}
 
 def numeric_row(row) -> bool:
     try:
