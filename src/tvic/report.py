@@ -150,6 +150,8 @@ def write_report(path, data, claims, figures, out: Path):
     a("")
     a("## Figures")
     a("")
+    for n in data.get("figure_notes", []):
+        a(f"- {n}")
     for p in figures:
         rel = Path(p).relative_to(out)
         a(f"![{rel.stem}]({rel.as_posix()})")

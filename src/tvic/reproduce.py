@@ -383,7 +383,9 @@ class ReproduceSummary:
         return t
 
 
-def _figures(studies, out: Path) -> list:
+def _figures(studies, out: Path, notes: list) -> list:
+    """The paper's figures 1-8 and V(t) per variant; a figure that fails is skipped with a
+    note appended to ``notes``."""
     from . import _study_plots as SP
     from . import plotting as P
 
@@ -424,7 +426,13 @@ def _figures(studies, out: Path) -> list:
                 which={"MRAC": "V of Theorem 1"}),
         }
         for name, make in figs.items():
-            paths.append(P.save(make(), d / f"{name}.png"))
+            try:
+                paths.append(P.save(make(), d / f"{name}.png"))
+            except OSError:
+                raise  # the writer's business (a full disk)
+            except Exception as exc:  # noqa: BLE001 - a figure never stops the others
+                notes.append(f"figures/{v}/{name}.png: not drawn ({type(exc).__name__}: {exc})")
+                P.pyplot().close("all")
     return paths
 
 
@@ -440,7 +448,8 @@ def _write(studies, out_dir: Path, d: Path):
         write_manifest(sub, st.write_files(sub, figures=name in VARIANTS))
     ev = evidence(studies)
     claims = check_claims(ev)
-    figures = _figures(studies, d)
+    notes = []
+    figures = _figures(studies, d, notes)
     data = {
         "format": 2,
         "kind": "reproduction",
@@ -451,6 +460,7 @@ def _write(studies, out_dir: Path, d: Path):
         "sensitivity": {v: studies[f"sensitivity_{v}"].metrics["controllers"] for v in VARIANTS},
         "claims": claims,
         "paper": {"rmse_e": {k: list(v) for k, v in PAPER_RMSE.items()}},
+        "figure_notes": notes,
     }
     atomic_write(d / "metrics.json", json.dumps(data, indent=2) + "\n")
     write_report(d / "report.md", data, claims, figures, d)
