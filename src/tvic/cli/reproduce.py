@@ -55,7 +55,11 @@ def reproduce(
                 err.print(f"interrupted ({sigs.name}): the reproduction was not finished; "
                           f"nothing was written to {escape(str(target.folder))}")
                 raise typer.Exit(sigs.exit_code)
-    con.print(summary.table())
-    con.print(escape(f"wrote {summary.out}/: report.md, metrics.json, manifest.json, "
-                     f"{len(summary.figures)} figures, and the study folders "
-                     f"{', '.join(summary.studies)}"), soft_wrap=True)
+        with sigs.deferred():  # a Ctrl-C while printing: exit 130 after the last line
+            con.print(summary.table())
+            con.print(escape(f"wrote {summary.out}/: report.md, metrics.json, manifest.json, "
+                             f"{len(summary.figures)} figures, and the study folders "
+                             f"{', '.join(summary.studies)}"), soft_wrap=True)
+            if sigs.received is not None:
+                err.print(f"interrupted ({sigs.name}) after the reproduction was complete")
+                raise typer.Exit(sigs.exit_code)

@@ -339,7 +339,8 @@ def simulate(
                     if not isinstance(exc, TvicError):
                         raise
                     save_error = str(exc)
-    finish(con, err, study, saved, save_error, sigs, figures)
+        with sigs.deferred():  # a Ctrl-C while printing: exit 130 after the last line
+            finish(con, err, study, saved, save_error, sigs, figures)
 
 
 def finish(con, err, study, saved, save_error, sigs, figures=True):
