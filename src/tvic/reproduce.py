@@ -39,6 +39,8 @@ from .paper import PAPER_RMSE
 PAPER_TOML = Path(__file__).resolve().parent / "data" / "paper.toml"
 #: The two readings of the load sign: ``load.sign`` of each variant.
 VARIANTS = {"as_written": 1, "opposite_sign": -1}
+#: How figure titles name the variants.
+VARIANT_TITLES = {"as_written": "load sign as written", "opposite_sign": "opposite load sign"}
 GAMMA_SWEEP = (10.0, 20.0, 40.0, 80.0, 160.0, 320.0)  # Gamma = g I
 SMALL_GAMMA_SWEEP = (0.002, 0.005, 0.01, 0.02, 0.04, 0.08, 0.16, 0.32)  # gamma
 #: What the sweeps log (metrics always use every sample).
@@ -86,8 +88,7 @@ def paper_study_scenario(variant: str = "as_written", controllers=None, log=None
 
     raw = paper_raw()
     raw["load"]["sign"] = VARIANTS[variant]
-    raw["scenario"]["variant"] = (f"{what}, " if what else "") + "load sign " + \
-        variant.replace("_", " ")
+    raw["scenario"]["variant"] = (f"{what}, " if what else "") + VARIANT_TITLES[variant]
     if controllers is not None:
         raw["controllers"] = copy.deepcopy(controllers)
     if log is not None:
@@ -396,7 +397,7 @@ def _figures(studies, out: Path, notes: list) -> list:
         rm = {"MRAC": st["mrac"]}
         rc = {"comparison": st["comparison"]}
         d = out / "figures" / v
-        tag = f"load sign {v.replace('_', ' ')}"
+        tag = VARIANT_TITLES[v]
         names = ["$\\rho_1$", "$\\rho_2$", "$\\rho_3$"]
         rho = st["mrac"].meta.get("rho_true")
         figs = {
