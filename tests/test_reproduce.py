@@ -247,3 +247,39 @@ def test_cli_version_and_unknown_command():
 def test_reproduce_refuses_an_existing_result_without_overwrite(repro):
     res = CliRunner().invoke(app, ["reproduce", "--out", str(repro), "-q"])
     assert res.exit_code == 2 and "--overwrite" in res.output
+
+
+def test_interrupted_reproduction_keeps_the_finished_studies(tmp_path):
+    """SIGTERM to a real `tvic reproduce`: exit 143, one line naming the folder, the finished
+    studies saved as results (readable), metrics.json with status interrupted."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from tvic import _io
+
+    src = Path(__file__).resolve().parent.parent / "src"
+    out = tmp_path / "rep"
+    p = subprocess.Popen([sys.executable, "-m", "tvic", "reproduce", "--out", str(out)],
+                         env=dict(os.environ, PYTHONPATH=str(src)), stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    lock = tmp_path / ".rep.lock"
+    t0 = time.monotonic()
+    while not lock.exists() and p.poll() is None and time.monotonic() - t0 < 120:
+        time.sleep(0.02)
+    time.sleep(2.0)  # the reproduction takes several seconds after its start
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=300)
+    if p.returncode == 0:
+        pytest.skip("the reproduction finished before the signal arrived")
+    assert p.returncode == 143, err
+    lines = [ln for ln in err.splitlines() if "interrupted" in ln]
+    assert len(lines) == 1 and "Traceback" not in err, err
+    _io.verify(out)
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["status"] == "interrupted" and m["not_finished"]
+    for name in m["studies"]:
+        StudyResult.load(out / name)
+    assert "interrupted" in (out / "report.md").read_text()

@@ -109,10 +109,21 @@ def run_studies(progress=None) -> dict:
     for name, variant, ctrls, log in study_specs():
         what = name.split("_")[0].replace("sweep", f"{name[6:]} sweep") \
             if name.startswith(("sweep", "sensitivity")) else ""
-        sc = paper_study_scenario(variant, ctrls, log, what)
-        out[name] = sc.run(progress=lambda ev, label, i, n, name=name:
-                           tick(f"{name}: {label}") if ev == "done" else None)
+        try:
+            sc = paper_study_scenario(variant, ctrls, log, what)
+            out[name] = sc.run(progress=lambda ev, label, i, n, name=name:
+                               tick(f"{name}: {label}") if ev == "done" else None)
+        except KeyboardInterrupt:
+            break  # between two studies: the finished ones are kept
+        if out[name].interrupted:
+            break  # the study kept its finished runs; the later studies are not run
     return out
+
+
+def complete(studies: dict) -> bool:
+    """Every study of :func:`study_specs` ran to its end (none interrupted)."""
+    return [n for n, *_ in study_specs()] == list(studies) and \
+        not any(st.interrupted for st in studies.values())
 
 
 # --- the claims ---------------------------------------------------------------------------
@@ -365,6 +376,7 @@ class ReproduceSummary:
     claims: list
     figures: list = field(default_factory=list)
     studies: dict = field(default_factory=dict)
+    status: str = "ok"
 
     def table(self):
         """A rich table of the paper's RMSE beside ours (the CLI prints it)."""
@@ -447,6 +459,18 @@ def _write(studies, out_dir: Path, d: Path):
         sub = d / name
         sub.mkdir()
         write_manifest(sub, st.write_files(sub, figures=name in VARIANTS))
+    if not complete(studies):  # interrupted: the finished studies, no claims
+        left = [n for n, *_ in study_specs() if n not in studies or studies[n].interrupted]
+        data = {"format": 2, "kind": "reproduction", "status": "interrupted",
+                "studies": list(studies), "not_finished": left}
+        atomic_write(d / "metrics.json", json.dumps(data, indent=2) + "\n")
+        atomic_write(d / "report.md", "# Reproduction of Liang et al. (2022), section 4: "
+                     "interrupted\n\nThe reproduction was interrupted; the studies that ran "
+                     "are kept (each a result folder: " + ", ".join(f"`{n}/`" for n in studies)
+                     + "); not finished: " + ", ".join(left) + ". The claims need every study "
+                     "and were not checked. Run `tvic reproduce` again for the whole of it.\n")
+        return (ReproduceSummary(out_dir, data, [], [], studies, "interrupted"),
+                {"tool": f"tvic {__version__}", "kind": "reproduction", "status": "interrupted"})
     ev = evidence(studies)
     claims = check_claims(ev)
     notes = []
@@ -467,20 +491,26 @@ def _write(studies, out_dir: Path, d: Path):
     write_report(d / "report.md", data, claims, figures, d)
     rel = [d / p.relative_to(d) for p in figures]
     summary = ReproduceSummary(out_dir, data, claims, [out_dir / p.relative_to(d) for p in rel],
-                               studies)
+                               studies, "ok" if all(s.ok for s in studies.values()) else
+                               "diverged")
     return summary, {"tool": f"tvic {__version__}", "kind": "reproduction",
                      "status": "ok" if all(s.ok for s in studies.values()) else "diverged"}
 
 
 def reproduce_paper(out=None, progress=None, *, overwrite: bool = False,
-                    target=None) -> ReproduceSummary:
+                    target=None, hold=None) -> ReproduceSummary:
     """Run the reproduction and write it, atomically, into ``out`` (or a prepared
     ``target``): a folder per study, ``report.md``, ``metrics.json`` (claims included),
     ``figures/<variant>/fig*.png`` and ``manifest.json``.
 
     An existing folder that is not empty is refused unless ``overwrite``
-    (:func:`tvic.study.StudyResult.save` has the same rules).
+    (:func:`tvic.study.StudyResult.save` has the same rules). A KeyboardInterrupt (Ctrl-C,
+    or SIGTERM through the CLI) stops it after the current run: the finished studies are
+    written with status ``"interrupted"`` and no claims (``summary.status``). ``hold`` is a
+    context manager factory around the write (the CLI holds signals back there).
     """
+    import contextlib
+
     from . import _io
 
     if target is None:
@@ -495,5 +525,6 @@ def reproduce_paper(out=None, progress=None, *, overwrite: bool = False,
         box["summary"], info = _write(studies, target.folder, d)
         return info
 
-    _io.publish(target, write)
+    with (hold or contextlib.nullcontext)():
+        _io.publish(target, write)
     return box["summary"]

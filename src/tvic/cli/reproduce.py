@@ -26,7 +26,8 @@ def reproduce(
     sensitivity to unstated details), each saved as a result folder that `tvic plot` reads;
     the paper's claims checked on them; PNG figures 1-8 and V(t), report.md with the paper's
     numbers beside ours, and metrics.json. Written all at once (the folder appears complete
-    or not at all); Ctrl-C or SIGTERM stops it with nothing written (exit 130 / 143)."""
+    or not at all); Ctrl-C or SIGTERM stops it after the current run and saves the finished
+    studies with status interrupted (exit 130 / 143)."""
     from rich.markup import escape
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -49,13 +50,20 @@ def reproduce(
                     task = bar.add_task("paper scenario (the first run compiles, ~30 s)",
                                         total=N_RUNS)
                     with user_errors(err):
-                        summary = reproduce_paper(target=target, progress=lambda label: bar.update(
-                            task, advance=1, description=escape(label)))
+                        summary = reproduce_paper(
+                            target=target, hold=sigs.deferred,
+                            progress=lambda label: bar.update(task, advance=1,
+                                                              description=escape(label)))
             except KeyboardInterrupt:
                 err.print(f"interrupted ({sigs.name}): the reproduction was not finished; "
                           f"nothing was written to {escape(str(target.folder))}")
                 raise typer.Exit(sigs.exit_code)
         with sigs.deferred():  # a Ctrl-C while printing: exit 130 after the last line
+            if summary.status == "interrupted":
+                err.print(f"interrupted ({sigs.name}): saved the finished studies "
+                          f"({', '.join(summary.studies) or 'none'}) in "
+                          f"{escape(str(summary.out))} (status interrupted)", soft_wrap=True)
+                raise typer.Exit(sigs.exit_code)
             con.print(summary.table())
             con.print(escape(f"wrote {summary.out}/: report.md, metrics.json, manifest.json, "
                              f"{len(summary.figures)} figures, and the study folders "
