@@ -142,3 +142,14 @@ def test_signals_are_held_back_while_results_are_written():
 def test_warnings_of_the_run_do_not_reach_a_quiet_user(tmp_path):
     res = _sim(tmp_path)  # -q: the Theorem 1 pre-check warns on this schedule
     assert res.exit_code == 0 and res.output.strip() == ""
+
+
+def test_plot_with_a_bad_out_exits_2(tmp_path):
+    res = _sim(tmp_path)
+    assert res.exit_code == 0
+    f = tmp_path / "afile"
+    f.write_text("x")
+    for out in (str(tmp_path / "a\x00b"), str(f / "figs")):
+        r = runner.invoke(app, ["plot", str(tmp_path / "o"), "--out", out, "-q"])
+        assert r.exit_code == 2 and "--out" in r.output, r.output
+        assert r.exception is None or isinstance(r.exception, SystemExit)

@@ -79,8 +79,9 @@ def plot(
             if report and fmt == "png":
                 _io.atomic_write(results / "report.md", study.report(paths, results))
             _io.refresh_manifest(results)
-    except (OSError, TvicError) as exc:
-        err.print(f"[bold red]error:[/] {escape(str(exc))}", soft_wrap=True)
+    except (OSError, TvicError, ValueError) as exc:  # ValueError: a NUL byte in --out
+        msg = str(exc) if isinstance(exc, TvicError) else f"--out: {exc}"
+        err.print(f"[bold red]error:[/] {escape(msg)}", soft_wrap=True)
         raise typer.Exit(EXIT_BAD_INPUT)
     con.print(metric_table(study))
     for note in study.figure_notes:
