@@ -38,7 +38,6 @@ __all__ = ["run_study", "StudyResult", "window_metrics", "METRIC_UNITS"]
 _FORMAT_VERSION = 1
 
 
-
 def study_status(results: dict, not_run: dict | None = None) -> str:
     """``"interrupted"`` when a run was interrupted (or not run because of it), else
     ``"ok"`` when every run is ok, else the status of the first run that is not."""
