@@ -52,7 +52,7 @@ def _sim(tmp_path, *args, text=GOOD, name="s.toml"):
     (f"initial.dq=[{HUGE}, 0]", "initial.dq"),
     (f"load.value=[{HUGE}, 0]", "load.value"),
     (f"load.t_on={HUGE}", "load.t_on"),
-    (f"stiffness=1", "stiffness"),
+    ("stiffness=1", "stiffness"),
     (f"scenario.seed={HUGE}", "scenario.seed"),
     ("simulation.dt=5e-324", "simulation.horizon"),
     ("simulation.dt=1e-300", "simulation.horizon"),
