@@ -111,3 +111,16 @@ def test_help_shows_defaults_without_lost_placeholders(cmd):
     if cmd in ("simulate", "reproduce"):
         assert "results/" in res.output and "NNN" in res.output
         assert "--overwrite" in res.output
+
+
+def test_a_broken_robot_does_not_hide_the_other_problems(tmp_path):
+    p = tmp_path / "bad.toml"
+    p.write_text(MANY_MISTAKES.replace('name = "planar2r"', 'name = "planar3r"'))
+    with pytest.raises(ConfigError) as info:
+        load_scenario(p)
+    errs = info.value.errors
+    for e in ("robot.name: expected a registered robot", "trajectory.csv: cannot read",
+              "load.t_off: expected a time > t_on = 5.0",
+              "metrics.windows[0].end: expected a time <= horizon = 1.0",
+              "controllers[0].type: expected one of"):
+        assert sum(x.startswith(e) for x in errs) == 1, (e, errs)

@@ -331,7 +331,8 @@ class Builder:
         try:
             plant = self.robot()
         except Skip:
-            return None  # nothing else can be checked without the robot's dimensions
+            self.check_without_robot()  # what can be checked without the robot's dimensions
+            return None
         self.n = n = plant.n_dof
         try:
             nominal_rho, plant_params = self.nominal(plant)
@@ -435,6 +436,36 @@ class Builder:
         if s.method == "scipy":
             sim.update(rtol=s.rtol, atol=s.atol)
         return sim
+
+    def check_without_robot(self):
+        """The checks that need no robot dimensions, so that a file with a broken [robot] still
+        gets one report: the metric windows against the horizon, the switching times of step
+        loads and profiles, and the CSV files of waypoints."""
+        from .. import profiles as P
+
+        s = self.p["simulation"]
+        if s is not None:
+            self.windows({"horizon": s.horizon})
+
+        def scan(key, spec, depth=0):
+            if spec is None or depth > S.MAX_DEPTH:
+                return
+            try:
+                if spec.shape == "step":
+                    with self.library(key):
+                        P.Step([0.0], spec.t_on, np.inf if spec.t_off is None else spec.t_off)
+                elif spec.shape == "waypoints" and spec.csv is not None:
+                    path = self.relative_path(f"{key}.csv", spec.csv, allow_absolute=False)
+                    if path is not None:
+                        self.read_csv(f"{key}.csv", path)
+                elif spec.shape == "piecewise":
+                    for i, piece in enumerate(spec.pieces):
+                        scan(f"{key}.pieces[{i}]", piece, depth + 1)
+            except Skip:
+                pass
+
+        for sec in ("trajectory", "stiffness", "damping", "load"):
+            scan(sec, self.p[sec])
 
     def windows(self, sim):
         m = self.p["metrics"] or S.MetricsSpec()
