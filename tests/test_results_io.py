@@ -43,24 +43,11 @@ shape = "paper"
 horizon = 0.2
 """
 
-# tens of seconds per run for the Python engine: long enough to be interrupted
-LONG = """
-[scenario]
-name = "long"
-[robot]
-name = "planar2r"
-[[controllers]]
-type = "mrac"
-[[controllers]]
-type = "comparison"
-[trajectory]
-shape = "paper"
-[stiffness]
-shape = "paper"
-[simulation]
-horizon = 300.0
-backend = "python"
-"""
+# the Panda of examples/panda.toml over 60 s: several seconds per run on any engine (URDF
+# dynamics through Pinocchio), long enough to be interrupted
+LONG = (Path(__file__).resolve().parent.parent / "examples" / "panda.toml").read_text() \
+    .replace("horizon = 4.0 ", "horizon = 60.0")
+assert "horizon = 60.0" in LONG
 
 
 def _cli(*args):
@@ -295,7 +282,7 @@ def test_interrupted_run_saves_what_it_computed(tmp_path, sig, code):
     while not lock.exists() and p.poll() is None and time.monotonic() - t0 < 120:
         time.sleep(0.05)
     assert lock.exists(), p.communicate()
-    time.sleep(3.0)  # inside the first run (tens of seconds long)
+    time.sleep(3.0)  # inside the first run (several seconds long)
     p.send_signal(sig)
     stdout, stderr = p.communicate(timeout=120)
     assert p.returncode == code, stderr
@@ -308,11 +295,11 @@ def test_interrupted_run_saves_what_it_computed(tmp_path, sig, code):
     runs = json.loads((out / "runs.json").read_text())
     assert runs["__study__"]["status"] == "interrupted"
     assert runs["mrac"]["status"] == "interrupted"
-    assert runs["comparison"]["status"] == "interrupted"  # never started
+    assert runs["fixed"]["status"] == "interrupted"  # never started
     assert json.loads((out / "metrics.json").read_text())["status"] == "interrupted"
     if "mrac" in study.results:  # an engine that returns its partial run
         n = study["mrac"].n_samples
-        assert 1 < n < 300_001
+        assert 1 < n < 60_001
         assert np.all(np.isfinite(study["mrac"].signals["q"]))
     assert _cli("plot", out, "-q").exit_code == 0
 
