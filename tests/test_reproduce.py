@@ -269,7 +269,7 @@ def test_interrupted_reproduction_keeps_the_finished_studies(tmp_path):
     t0 = time.monotonic()
     while not lock.exists() and p.poll() is None and time.monotonic() - t0 < 120:
         time.sleep(0.02)
-    time.sleep(2.0)  # the reproduction takes several seconds after its start
+    time.sleep(1.0)  # the reproduction takes several seconds after its start
     p.send_signal(signal.SIGTERM)
     _, err = p.communicate(timeout=300)
     if p.returncode == 0:
@@ -279,7 +279,11 @@ def test_interrupted_reproduction_keeps_the_finished_studies(tmp_path):
     assert len(lines) == 1 and "Traceback" not in err, err
     _io.verify(out)
     m = json.loads((out / "metrics.json").read_text())
-    assert m["status"] == "interrupted" and m["not_finished"]
     for name in m["studies"]:
         StudyResult.load(out / name)
+    if "after the reproduction was complete" in lines[0]:
+        # the signal came while the files were written (held back): the result is whole
+        assert m["status"] == "ok" and m["claims"]
+        return
+    assert m["status"] == "interrupted" and m["not_finished"]
     assert "interrupted" in (out / "report.md").read_text()

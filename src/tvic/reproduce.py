@@ -478,6 +478,7 @@ def _write(studies, out_dir: Path, d: Path):
     data = {
         "format": 2,
         "kind": "reproduction",
+        "status": "ok",  # complete (a diverged run of a sweep is a finding, in its study)
         "units": M.METRIC_UNITS,
         "studies": list(studies),
         "variants": ev.metrics,
@@ -491,10 +492,8 @@ def _write(studies, out_dir: Path, d: Path):
     write_report(d / "report.md", data, claims, figures, d)
     rel = [d / p.relative_to(d) for p in figures]
     summary = ReproduceSummary(out_dir, data, claims, [out_dir / p.relative_to(d) for p in rel],
-                               studies, "ok" if all(s.ok for s in studies.values()) else
-                               "diverged")
-    return summary, {"tool": f"tvic {__version__}", "kind": "reproduction",
-                     "status": "ok" if all(s.ok for s in studies.values()) else "diverged"}
+                               studies, "ok")
+    return summary, {"tool": f"tvic {__version__}", "kind": "reproduction", "status": "ok"}
 
 
 def reproduce_paper(out=None, progress=None, *, overwrite: bool = False,
