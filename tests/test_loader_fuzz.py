@@ -7,9 +7,11 @@ traceback), and a few through the real entry point in a subprocess.
 """
 from __future__ import annotations
 
+import atexit
 import copy
 import json
 import math
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -28,6 +30,7 @@ from tvic.scenario.tomlw import dumps
 
 SRC = Path(__file__).resolve().parent.parent / "src"
 DIR = Path(tempfile.mkdtemp(prefix="tvic-fuzz-"))
+atexit.register(shutil.rmtree, DIR, ignore_errors=True)
 ALL = list(HealthCheck)
 
 #: Values a hostile or careless file may hold anywhere.
