@@ -32,7 +32,7 @@ def test_simulate_warns_before_running_the_paper_scenario(tmp_path):
     lam = np.array(lam)
     assert abs(worst - lam.min()) <= 0.01 * abs(lam.min())  # printed to 4 digits, sampled grid
     assert abs(t_worst - ts[np.argmin(lam)]) < 5e-3
-    r = CliRunner().invoke(app, args + ["--no-precheck"])
+    r = CliRunner().invoke(app, args + ["--no-precheck", "--overwrite"])  # same -o folder
     assert r.exit_code == 0 and "warning:" not in r.output
 
 

@@ -152,7 +152,8 @@ def test_all_errors_reported_at_once_with_paths_ranges_and_values():
     ({"simulation": {"horizon": True}}, "simulation.horizon: expected a number"),
     ({"simulation": {"horizon": 5000.0, "dt": 1e-4}}, "GB"),
     ({"controllers": []}, "controllers: expected at least 1 items"),
-    ({"controllers": [{"type": "pid"}]}, "controllers[0]: expected 'type' one of"),
+    ({"controllers": [{"type": "pid"}]}, "controllers[0].type: expected one of 'mrac'"),
+    ({"controllers": [{"type": "mracc"}]}, "got 'mracc' (did you mean 'mrac'?)"),
     ({"controllers": [{"gamma": 1.0}]}, "with a 'type' key"),
     ({"controllers": [{"type": "mrac", "Gamma": [[1.0, 2.0, 0.0], [2.0, 1.0, 0.0],
                                                   [0.0, 0.0, 1.0]]}]}, "positive-definite"),
@@ -171,13 +172,15 @@ def test_all_errors_reported_at_once_with_paths_ranges_and_values():
     ({"trajectory": {"shape": "waypoints", "times": [0.0, 1.0], "values": [[0.0, 0.0]] * 3}},
      "2 rows"),
     ({"trajectory": {"shape": "piecewise", "ends": [1.0, 2.0],
-                     "pieces": [{"shape": "paper"}]}}, "one fewer than pieces"),
+                     "pieces": [{"shape": "paper"}]}}, "trajectory.pieces: expected 3 profiles (one more than ends)"),
     ({"trajectory": {"shape": "constant", "value": [[1.0, 2.0], [3.0]]}}, "rectangular"),
     ({"trajectory": {"shape": "constant", "value": [1e300, 0.0]}}, "1e12"),
     ({"robot": {"name": "planar2r", "gravity": [0.0, 0.0, -9.81]}}, "in-plane gravity"),
     ({"robot": {"name": "planar2r", "urdf": "x.urdf"}}, "exactly one of 'name'"),
     ({"robot": {}}, "exactly one of 'name'"),
-    ({"robot": {"name": "no-such-robot"}}, "robot:"),
+    ({"robot": {"name": "no-such-robot"}}, "robot.name: expected a registered robot"),
+    ({"robot": {"name": "pandaa"}}, "(did you mean 'panda'?)"),
+    ({"robot": {"name": "/etc/passwd"}}, "robot.name: expected a registered robot"),
     ({"robot": {"name": "planar2r", "parameters": {"m1": -2.0}}},
      "robot.parameters.m1: expected a number > 0"),
     ({"initial": {"q": [0.0]}}, "initial.q: expected a number or 2 numbers"),
@@ -486,3 +489,23 @@ def test_user_guide_first_example_is_valid():
     block = text.split("```toml\n", 1)[1].split("```", 1)[0]
     sc = parse_scenario(tomllib.loads(block))
     assert list(sc.controllers) == ["mrac", "comparison"] and sc.sim["horizon"] == 10.0
+
+
+def test_every_profile_shape_and_controller_type_has_a_builder():
+    from tvic.controllers import CONTROLLERS
+    from tvic.scenario.building import CONTROLLER_BUILDERS, PROFILE_BUILDERS
+
+    assert set(PROFILE_BUILDERS) == set(S_PROFILE_SPECS())
+    assert set(CONTROLLER_BUILDERS) == set(S_CONTROLLER_SPECS()) == set(CONTROLLERS)
+
+
+def S_PROFILE_SPECS():
+    from tvic.scenario import schema as S
+
+    return S.PROFILE_SPECS
+
+
+def S_CONTROLLER_SPECS():
+    from tvic.scenario import schema as S
+
+    return S.CONTROLLER_SPECS

@@ -274,6 +274,7 @@ class PiecewiseLinear(Profile):
                                   f"shape {v.shape}")
         if np.any(np.diff(t) <= 0):
             raise ValidationError("times", "strictly increasing times", t)
+        _finite_rates(t, v, 1)
         object.__setattr__(self, "times", t)
         object.__setattr__(self, "values", v)
 
@@ -286,6 +287,21 @@ class PiecewiseLinear(Profile):
             pieces.append((t[i + 1], t[i], np.stack([v[i], slope], axis=1), z))
         pieces.append((np.inf, t[-1], v[-1][:, None], z))
         return _make_signal(pieces, self.values.shape[1:])
+
+
+def _finite_rates(t, v, power: int, factor: float = 1.0):
+    """Refuse waypoints so close for their change of value that the interpolation's
+    coefficients ``factor |v_{i+1} - v_i| / (t_{i+1} - t_i)^power`` overflow."""
+    if t.size < 2:
+        return
+    dv = np.abs(np.diff(v.reshape(t.size, -1), axis=0)).max(axis=1)
+    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+        rate = factor * dv / np.diff(t) ** power
+    if not np.all(np.isfinite(rate)):
+        i = int(np.argmin(np.isfinite(rate)))
+        raise ValidationError("times", "waypoints far enough apart that the interpolation is "
+                              f"finite (|dv| / dt^{power} overflows between t = {t[i]!r} and "
+                              f"{t[i + 1]!r} s)", t)
 
 
 @dataclass(frozen=True, eq=False)
@@ -302,6 +318,7 @@ class MinimumJerk(Profile):
 
     def __post_init__(self):
         PiecewiseLinear.__post_init__(self)  # same checks
+        _finite_rates(self.times, self.values, 5, factor=15.0)
 
     def _build_signal(self):
         t, v = self.times, self.values.reshape(self.times.size, -1)
@@ -365,13 +382,21 @@ class Piecewise(Profile):
 
 
 def Step(value, t_on: float, t_off: float = np.inf) -> Piecewise:
-    """``value`` on ``(t_on, t_off]``, zero elsewhere (a load switched on and off)."""
+    """``value`` on ``(t_on, t_off]``, zero elsewhere (a load switched on and off).
+
+    ``t_on`` is a finite time [s]; ``t_off`` a finite time > ``t_on``, or ``+inf`` (stays on).
+    """
     v = _vec("value", value)
+    t_on = V.scalar("t_on", t_on)
+    if isinstance(t_off, (float, np.floating)) and t_off == np.inf:
+        t_off = np.inf
+    else:
+        t_off = V.scalar("t_off", t_off)  # refuses -inf and NaN
+        if not t_off > t_on:
+            raise ValidationError("t_off", f"a time > t_on = {t_on} [s]", t_off)
     zero = Constant(np.zeros_like(v))
     if np.isinf(t_off):
         return Piecewise((t_on,), (zero, Constant(v)))
-    if not t_off > t_on:
-        raise ValidationError("t_off", f"a time > t_on={t_on}", t_off)
     return Piecewise((t_on, t_off), (zero, Constant(v), zero))
 
 
@@ -380,6 +405,12 @@ class Diagonal(Profile):
     """A diagonal matrix profile ``diag(p(t))`` from a vector profile ``p``."""
 
     diagonal: Profile
+
+    def __post_init__(self):
+        if not isinstance(self.diagonal, Profile):
+            raise ValidationError("diagonal", "a vector Profile", self.diagonal)
+        if len(self.diagonal.shape) != 1:
+            raise ValidationError("diagonal", "a vector profile", f"shape {self.diagonal.shape}")
 
     def _build_signal(self):
         s = self.diagonal.signal

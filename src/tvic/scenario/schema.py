@@ -48,6 +48,8 @@ MAX_MAGNITUDE = 1e12
 def _array_check(x, depth: int = 0):
     """(ok, count, shape) for a number or a rectangular nested list of finite numbers."""
     if _is_number(x):
+        if isinstance(x, int):  # an int beyond float range must not reach float()
+            return abs(x) <= MAX_MAGNITUDE, 1, ()
         return math.isfinite(x) and abs(x) <= MAX_MAGNITUDE, 1, ()
     if not isinstance(x, list) or depth > 3 or len(x) == 0:
         return False, 0, None
@@ -307,7 +309,7 @@ class ComparisonSpec(_Strict):
     gamma: PosFloat = Field(0.04, le=1e6, description="gamma of the damping (32) [kg m^2/s]")
     law_model: ModelChoice = Field("zero", description="model in law (4): 'zero' (the paper's "
                                    "reading: tau_a = -D e' - K e), 'true' or 'nominal'")
-    damping_model: Literal["true", "nominal"] = Field("true", description="M in (32)")
+    damping_model: Literal["true", "nominal", "zero"] = Field("true", description="M in (32): 'true', 'nominal' or 'zero' (D = gamma I, the zero-parameter model)")
     alpha: PosFloat = Field(1.0, description="alpha of the logged Lyapunov function (Remark 1) [1/s]")
 
 
@@ -337,6 +339,9 @@ CONTROLLER_SPECS = {"mrac": MRACSpec, "comparison": ComparisonSpec, "model_based
 class ScenarioInfo(_Strict):
     name: Optional[Label] = Field(None, description="scenario name (default: the file name)")
     description: str = Field("", max_length=10_000, description="free text for the report")
+    variant: Optional[str] = Field(None, max_length=80, description="which variant of the "
+                                   "study this file is (shown in figure titles), e.g. "
+                                   "'load sign as written'")
     seed: int = Field(0, ge=0, le=2**32 - 1, description="seed of every random choice (URDF base "
                       "parameter reduction); --seed overrides it")
 
