@@ -15,7 +15,7 @@ install-all: $(BIN)/activate
 	$(BIN)/python -m pip install -q -e ".[all]"
 
 demo: install
-	$(BIN)/tvic reproduce
+	$(BIN)/tvic reproduce --out results/paper --overwrite
 
 test: install-all
 	$(BIN)/python -m pytest -q -ra

@@ -121,7 +121,7 @@ def test_each_run_gets_its_own_folder_and_latest_points_at_the_newest(tmp_path, 
     monkeypatch.chdir(tmp_path)
     for _ in range(2):
         assert _cli("simulate", sc, "-q", "--no-figures").exit_code == 0
-    base = tmp_path / "results" / "s"
+    base = tmp_path / "results" / "runs" / "s"
     assert sorted(p.name for p in base.iterdir() if not p.name.startswith(".")) == \
         ["001", "002", "latest"]
     assert os.readlink(base / "latest") == "002"
@@ -156,6 +156,8 @@ def test_overwrite_never_deletes_a_folder_that_is_not_a_result(tmp_path):
 
 
 def test_reproduction_survives_a_later_simulate(tmp_path, monkeypatch):
+    """`make demo` writes results/paper; `tvic simulate` of the paper's scenario (named
+    "paper") writes its own run folders under results/runs and leaves it alone."""
     rep = tmp_path / "results" / "paper"
     rep.mkdir(parents=True)
     (rep / "metrics.json").write_text("{}")
@@ -164,8 +166,9 @@ def test_reproduction_survives_a_later_simulate(tmp_path, monkeypatch):
     sc = tmp_path / "paper.toml"
     sc.write_text(SHORT.replace("[robot]", "[scenario]\nname = \"paper\"\n[robot]", 1))
     res = _cli("simulate", sc, "-q", "--no-figures")
-    assert res.exit_code == 2 and "holds a result itself" in res.output
+    assert res.exit_code == 0, res.output
     assert sorted(p.name for p in rep.iterdir()) == ["metrics.json", "runs.json"]
+    assert (tmp_path / "results" / "runs" / "paper" / "001" / "manifest.json").is_file()
 
 
 # --- 3. the location is checked before the run ---------------------------------------

@@ -1,5 +1,5 @@
-"""numba helpers: one decorator, the function types of model kernels, and small
-allocation-free linear algebra used by the compiled loops.
+"""numba helpers: the decorators, the compilation of model kernels, and small
+allocation-free linear algebra used by the compiled code.
 
 Everything here is compiled lazily and cached on disk (``cache=True``), so the CLI and the
 test suite pay the compilation once per machine.
@@ -77,18 +77,6 @@ inline_kernel = nb.njit(cache=True, error_model="numpy", _nrt=False, inline="alw
 _v = types.float64[::1]
 _m = types.float64[:, ::1]
 
-#: ``mass(q, rho, out_M)``: fills ``out_M`` (n, n) with M(q; rho).
-MASS_SIG = types.void(_v, _v, _m)
-#: ``coriolis(q, dq, rho, out_C)``: Christoffel-consistent C(q, dq; rho).
-CORIOLIS_SIG = types.void(_v, _v, _v, _m)
-#: ``gravity(q, rho, out_N)``: N(q; rho).
-GRAVITY_SIG = types.void(_v, _v, _v)
-#: ``dynamics(q, dq, rho, out_M, out_C, out_N)``: the three in one call (one indirect call
-#: from the compiled loop instead of three).
-DYNAMICS_SIG = types.void(_v, _v, _v, _m, _m, _v)
-#: ``regressor(q, dq, w, a, out_Y)``: Y(q, dq, w, a) with Y rho = M a + C(q, dq) w + N.
-REGRESSOR_SIG = types.void(_v, _v, _v, _v, _m)
-
 
 def compile_model_functions(mass, coriolis, gravity, bias, regressor, data, work):
     """Compile a model's Python kernels eagerly for its ``data`` and ``work`` record types
@@ -113,11 +101,6 @@ def compile_model_functions(mass, coriolis, gravity, bias, regressor, data, work
     return ModelFns(*((nb.njit(sig, cache=True, error_model="numpy", _nrt=False)(f),)
                       for f, sig in zip(fns, sigs)))
 
-
-def model_kernel(sig):
-    """Decorator compiling a model kernel eagerly with an explicit signature, so it can be
-    passed to compiled loops as a first-class function (one compiled loop for all models)."""
-    return nb.njit(sig, cache=True, error_model="numpy", _nrt=False)
 
 
 @inline_kernel
@@ -327,95 +310,3 @@ def sym_min_eig(A, S):
             lam = S[i, i]
     return lam
 
-
-@kernel
-def axpy_into(x, h, k, out):
-    """``out = x + h k`` (RK4 stage states, without temporaries)."""
-    for i in range(x.shape[0]):
-        out[i] = x[i] + h * k[i]
-
-
-@kernel
-def stage_state(q, dq, st, h, kq, kv, ks, qs, dqs, sts):
-    """RK4 stage state ``(q, dq, st) + h (kq, kv, ks)`` into ``qs, dqs, sts`` (one call)."""
-    for i in range(q.shape[0]):
-        qs[i] = q[i] + h * kq[i]
-        dqs[i] = dq[i] + h * kv[i]
-    for i in range(st.shape[0]):
-        sts[i] = st[i] + h * ks[i]
-
-
-@kernel
-def rk4_combine(x, dt, k1, k2, k3, k4):
-    """``x += dt / 6 (k1 + 2 k2 + 2 k3 + k4)`` in place."""
-    c = dt / 6.0
-    for i in range(x.shape[0]):
-        x[i] += c * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-
-
-@kernel
-def all_finite(x):
-    """True when every entry of the 1-D array ``x`` is finite."""
-    for i in range(x.shape[0]):
-        if not np.isfinite(x[i]):
-            return False
-    return True
-
-
-@kernel
-def subtract_into(a, b, out):
-    """``out = a - b`` for 1-D arrays."""
-    for i in range(a.shape[0]):
-        out[i] = a[i] - b[i]
-
-
-@kernel
-def add_into(a, b, out):
-    """``out = a + b`` for 1-D arrays."""
-    for i in range(a.shape[0]):
-        out[i] = a[i] + b[i]
-
-
-@kernel
-def rk4_stage(q, dq, st, kq, kv, ks, w, h, first, Aq, Av, As, qs, dqs, sts):
-    """One RK4 stage's bookkeeping, in place and without allocation.
-
-    With ``k = (kq, kv, ks)`` the derivative of ``(q, dq, st)`` at this stage: accumulates
-    ``A += w k`` (``A = x + w k`` when ``first``) and writes the next stage's state
-    ``x + h k`` into ``(qs, dqs, sts)``. ``kq`` may be ``dqs`` itself (each entry is read
-    before it is overwritten).
-    """
-    for i in range(q.shape[0]):
-        a = kq[i]
-        b = kv[i]
-        if first:
-            Aq[i] = q[i] + w * a
-            Av[i] = dq[i] + w * b
-        else:
-            Aq[i] += w * a
-            Av[i] += w * b
-        qs[i] = q[i] + h * a
-        dqs[i] = dq[i] + h * b
-    for i in range(st.shape[0]):
-        c = ks[i]
-        if first:
-            As[i] = st[i] + w * c
-        else:
-            As[i] += w * c
-        sts[i] = st[i] + h * c
-
-
-@kernel
-def rk4_last(kq, kv, ks, w, Aq, Av, As, q, dq, st):
-    """The last RK4 stage: ``(q, dq, st) = A + w k`` in place; True when all finite."""
-    ok = True
-    for i in range(q.shape[0]):
-        q[i] = Aq[i] + w * kq[i]
-        dq[i] = Av[i] + w * kv[i]
-        if not (np.isfinite(q[i]) and np.isfinite(dq[i])):
-            ok = False
-    for i in range(st.shape[0]):
-        st[i] = As[i] + w * ks[i]
-        if not np.isfinite(st[i]):
-            ok = False
-    return ok

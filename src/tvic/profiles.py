@@ -96,23 +96,6 @@ class Signal:
             return v, d1, d2
         return v.reshape(self.shape), d1.reshape(self.shape), d2.reshape(self.shape)
 
-    def evaluator(self, val, d1, d2):
-        """``fill(t)``: writes the value and derivatives at ``t`` into ``val``, ``d1``,
-        ``d2`` (float64, C-contiguous, ``self.shape``) in place, allocating nothing: what
-        simulators call at every RK4 stage."""
-        for name, a in (("val", val), ("d1", d1), ("d2", d2)):
-            if not (isinstance(a, np.ndarray) and a.dtype == np.float64 and a.shape == self.shape
-                    and a.flags.c_contiguous and a.flags.writeable):
-                raise ValidationError(name, f"a writeable C-contiguous float64 array of shape "
-                                      f"{self.shape}", getattr(a, "shape", type(a).__name__))
-        ev = _EVAL or compiled_signal_eval()
-        b, o, p, s = self.breaks, self.origins, self.poly, self.sins
-        v, x, y = val.reshape(-1), d1.reshape(-1), d2.reshape(-1)
-
-        def fill(t):
-            ev(t, b, o, p, s, v, x, y)
-
-        return fill
 
     def segments(self, t0: float, t1: float):
         """Indices of the segments that intersect ``[t0, t1]``."""

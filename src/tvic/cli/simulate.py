@@ -18,8 +18,10 @@ from . import app
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 #: Exit status of a command stopped by SIGINT (Ctrl-C) and by SIGTERM.
 EXIT_SIGINT, EXIT_SIGTERM = 130, 143
-#: Default base folder of the run folders: results/SCENARIO/NNN.
+#: Default base folder of the results: simulate writes results/runs/SCENARIO/NNN (never inside
+#: results/paper, where `make demo` puts the reproduction), reproduce results/reproduce/NNN.
 RESULTS = Path("results")
+RUNS = RESULTS / "runs"
 
 
 def consoles(quiet: bool):
@@ -114,11 +116,11 @@ class Signals:
 
 def prepare_output(out, name: str, overwrite: bool, need_bytes: int):
     """The checked and locked destination of a result: ``out`` itself, or a new run folder
-    ``results/<name>/NNN`` (with ``latest``) when ``out`` is None."""
+    ``results/runs/<name>/NNN`` (with ``latest``) when ``out`` is None."""
     from .. import _io
 
     if out is None:
-        return _io.next_run_folder(RESULTS / name, "--out", need_bytes=need_bytes)
+        return _io.next_run_folder(RUNS / name, "--out", need_bytes=need_bytes)
     return _io.prepare(out, "--out", overwrite=overwrite, need_bytes=need_bytes)
 
 
@@ -153,7 +155,7 @@ def run_with_progress(scenario, out, quiet: bool):
 
         def progress(event, label, i, total):
             if event == "start":
-                note = " (first run compiles, ~30 s)" if first and i == 0 else ""
+                note = " (the first run of a controller type on a robot compiles, ~1 min)" if first and i == 0 else ""
                 bar.update(task, description=f"{scenario.name}: {label}{note}")
             elif event == "step":
                 bar.update(task, completed=i)
@@ -166,13 +168,12 @@ def run_with_progress(scenario, out, quiet: bool):
 
 
 def _first_compiled_call(scenario) -> bool:
-    """Whether this run may pay numba's first compilation (no on-disk cache yet)."""
-    if scenario.plant.kernels is None or scenario.sim.get("backend") == "python":
-        return False
+    """Whether this run may pay numba's first compilation (no on-disk cache of the engine's
+    loop yet; each controller type and model family compiles once per machine)."""
     from .. import simulation
 
     d = Path(simulation.__file__).parent / "__pycache__"
-    return not any(d.glob("_compiled.run-*.nbi")) if d.is_dir() else True
+    return not any(d.glob("engine.run-*.nbi")) if d.is_dir() else True
 
 
 def metric_table(study, title=None):
@@ -254,7 +255,7 @@ def simulate(
                                     show_default=False),
     out: Optional[Path] = typer.Option(None, "--out", "-o", show_default=False,
                                        help="Result folder [default: a new run folder "
-                                       "results/SCENARIO/NNN, with results/SCENARIO/latest "
+                                       "results/runs/SCENARIO/NNN, with results/runs/SCENARIO/latest "
                                        "pointing at it]."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace the result in an "
                                    "existing --out folder (every old file is removed)."),

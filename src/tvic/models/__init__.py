@@ -5,7 +5,7 @@ that ``import tvic.models`` does not load Pinocchio.
 """
 import importlib
 
-from .base import ManipulatorModel, ModelKernels
+from .base import CompiledModel, ManipulatorModel, ModelFns
 from .planar2r import Planar2R
 
 _LAZY = {
@@ -16,7 +16,7 @@ _LAZY = {
     "nominal_model": "tvic.models.mismatch",
 }
 
-__all__ = ["ManipulatorModel", "ModelKernels", "Planar2R", *_LAZY]
+__all__ = ["ManipulatorModel", "CompiledModel", "ModelFns", "Planar2R", *_LAZY]
 
 
 def __getattr__(name):

@@ -1,59 +1,7 @@
 """Compiled kernels of the planar 2R (see :mod:`tvic.models.planar2r` for the equations)."""
 import numpy as np
 
-from .._nb import inline_kernel, CORIOLIS_SIG, DYNAMICS_SIG, GRAVITY_SIG, MASS_SIG, REGRESSOR_SIG, model_kernel
-
-
-@model_kernel(MASS_SIG)
-def mass(q, rho, out):
-    c2 = np.cos(q[1])
-    out[0, 0] = rho[0] + 2.0 * rho[2] * c2
-    out[0, 1] = rho[1] + rho[2] * c2
-    out[1, 0] = out[0, 1]
-    out[1, 1] = rho[1]
-
-@model_kernel(CORIOLIS_SIG)
-def coriolis(q, dq, rho, out):
-    h = rho[2] * np.sin(q[1])
-    out[0, 0] = -h * dq[1]
-    out[0, 1] = -h * (dq[0] + dq[1])
-    out[1, 0] = h * dq[0]
-    out[1, 1] = 0.0
-
-@model_kernel(GRAVITY_SIG)
-def gravity(q, rho, out):
-    if rho.shape[0] >= 5:
-        c12 = np.cos(q[0] + q[1])
-        out[0] = rho[3] * np.cos(q[0]) + rho[4] * c12
-        out[1] = rho[4] * c12
-    else:
-        out[0] = 0.0
-        out[1] = 0.0
-
-@model_kernel(REGRESSOR_SIG)
-def regressor(q, v, w, a, out):
-    c2 = np.cos(q[1])
-    s2 = np.sin(q[1])
-    out[0, 0] = a[0]
-    out[0, 1] = a[1]
-    out[0, 2] = (2.0 * a[0] + a[1]) * c2 - (v[1] * w[0] + v[0] * w[1] + v[1] * w[1]) * s2
-    out[1, 0] = 0.0
-    out[1, 1] = a[0] + a[1]
-    out[1, 2] = a[0] * c2 + v[0] * w[0] * s2
-    if out.shape[1] >= 5:
-        c12 = np.cos(q[0] + q[1])
-        out[0, 3] = np.cos(q[0])
-        out[0, 4] = c12
-        out[1, 3] = 0.0
-        out[1, 4] = c12
-
-
-
-@model_kernel(DYNAMICS_SIG)
-def dynamics(q, dq, rho, M, C, N):
-    mass(q, rho, M)
-    coriolis(q, dq, rho, C)
-    gravity(q, rho, N)
+from .._nb import inline_kernel
 
 
 # --- the compiled-model interface (tvic.models.base.ModelFns): (data, work, ...) ----------

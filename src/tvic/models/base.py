@@ -11,9 +11,9 @@ with :math:`C` Christoffel-consistent, so :math:`\dot M = C + C^T` (paper eqs. (
 (17)). Because of that linearity the dynamics can be evaluated at any parameter vector
 (``rho=``): the true plant, a user's nominal guess, or the controller's estimate.
 
-Models with compiled kernels (``kernels`` not None) run in the compiled simulation loop;
-others (Pinocchio URDF models) run in the Python loop. Both loops call the same control
-laws.
+Every model gives the one compiled engine its dynamics through :meth:`ManipulatorModel.compiled`
+(the analytic 2R's closed forms, the compiled kinematic tree of a URDF); the Python methods
+below serve users, tests and references.
 """
 from __future__ import annotations
 
@@ -24,15 +24,6 @@ import numpy as np
 
 from .. import _validate as V
 
-
-class ModelKernels(NamedTuple):
-    """Compiled model functions (see :mod:`tvic._nb` for the signatures)."""
-
-    mass: object
-    coriolis: object
-    gravity: object
-    regressor: object
-    dynamics: object  #: M, C and N in one call
 
 
 class ModelFns(NamedTuple):
@@ -71,19 +62,6 @@ class CompiledModel(NamedTuple):
     make_work: object    #: ``make_work()`` -> a new scratch record
 
 
-class BoundDynamics(NamedTuple):
-    """A model's dynamics at fixed parameters (:meth:`ManipulatorModel._bind`).
-
-    Each callable takes validated float64 arrays of shape (n_dof,) and returns a new array
-    (or one the next call overwrites, for Pinocchio models: copy what you keep).
-    """
-
-    rho: np.ndarray         #: the parameters, shape (n_params,) (a private copy: do not modify)
-    mass: object            #: ``mass(q)`` -> M, shape (n_dof, n_dof) [kg m^2]
-    coriolis: object        #: ``coriolis(q, dq)`` -> C, shape (n_dof, n_dof) [kg m^2/s]
-    gravity: object         #: ``gravity(q)`` -> N, shape (n_dof,) [Nm]
-    forward_dynamics: object  #: ``forward_dynamics(q, dq, tau)`` -> q'', shape (n_dof,) [rad/s^2]
-
 
 class ManipulatorModel(ABC):
     """Rigid serial manipulator :math:`M(q)\\ddot q + C(q,\\dot q)\\dot q + N(q) - \\tau_e = \\tau_a`.
@@ -113,10 +91,6 @@ class ManipulatorModel(ABC):
     def parameter_names(self) -> list[str]:
         return [f"rho{i + 1}" for i in range(self.n_params)]
 
-    @property
-    def kernels(self) -> ModelKernels | None:
-        """Compiled kernels, or None when the model only runs in Python."""
-        return None
 
     def compiled(self) -> CompiledModel | None:
         """The compiled dynamics (:class:`CompiledModel`) that the compiled engine runs, or
@@ -179,20 +153,6 @@ class ManipulatorModel(ABC):
         return np.linalg.solve(self._mass(q, rho),
                                tau - self._coriolis(q, dq, rho) @ dq - self._gravity(q, rho))
 
-    def _bind(self, rho) -> "BoundDynamics":
-        """The dynamics at the fixed parameters ``rho`` (validated float64, shape
-        (n_params,)), for engines that evaluate them at every RK4 stage: M, C, N and the
-        forward dynamics as plain callables, without the per-call parameter lookup.
-        Models override it with a faster binding (Pinocchio: the functions bound to their
-        model and data)."""
-        rho = np.array(rho, dtype=float)  # a private copy (compiled kernels need it writeable)
-        return BoundDynamics(
-            rho,
-            lambda q: self._mass(q, rho),
-            lambda q, dq: self._coriolis(q, dq, rho),
-            lambda q: self._gravity(q, rho),
-            lambda q, dq, tau: self._forward_dynamics(q, dq, tau, rho),
-        )
 
     def kinetic_energy(self, q, dq, rho=None) -> float:
         q, dq = self._q("q", q), self._q("dq", dq)

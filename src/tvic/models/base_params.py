@@ -316,11 +316,6 @@ class BaseParameterModel(ManipulatorModel):
     def _forward_dynamics(self, q, dq, tau, rho):
         return self._full._forward_dynamics(q, dq, tau, self._to_full(rho))
 
-    def _bind(self, rho):
-        b = self._full._bind(self._to_full(np.asarray(rho, dtype=float)))
-        rho = np.array(rho, dtype=float)
-        rho.setflags(write=False)
-        return b._replace(rho=rho)
 
     def _regressor(self, q, dq, w, a):
         return np.ascontiguousarray(self._full._regressor(q, dq, w, a)[:, self._idx])

@@ -75,7 +75,7 @@ from .. import _validate as V
 from ..errors import MissingDependencyError, ValidationError
 from . import _pinocchio_kernels as _k
 from . import _tree
-from .base import BoundDynamics, CompiledModel, ManipulatorModel
+from .base import CompiledModel, ManipulatorModel
 
 __all__ = ["PinocchioModel", "URDFError", "SUPPORTED_JOINTS", "PARAMETER_FIELDS"]
 
@@ -656,18 +656,6 @@ class PinocchioModel(ManipulatorModel):
         return np.linalg.solve(self._mass(q, rho), tau - self._coriolis(q, dq, rho) @ dq
                                - self._gravity(q, rho))
 
-    def _bind(self, rho):
-        """Pinocchio's CRBA, Coriolis, gravity and ABA bound to the model at ``rho`` and a
-        Data of their own (no parameter lookup per call; each call returns a new array)."""
-        rho = np.array(rho, dtype=float)
-        m, _, off = self._workspace(rho)
-        d = m.createData()
-        if off is not None or not self._crba_full:
-            return super()._bind(rho)
-        rho.setflags(write=False)
-        pin = self._pin
-        return BoundDynamics(rho, partial(pin.crba, m, d), partial(pin.computeCoriolisMatrix, m, d),
-                             partial(pin.computeGeneralizedGravity, m, d), partial(pin.aba, m, d))
 
     def _regressor(self, q, dq, w, a):
         # Y = R(q, (v+w)/2, a) - R0(q, (v-w)/2, 0): two Pinocchio calls (module docstring)

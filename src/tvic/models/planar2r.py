@@ -28,10 +28,9 @@ from typing import NamedTuple
 import numpy as np
 
 from .. import _validate as V
-from .base import CompiledModel, ManipulatorModel, ModelKernels
+from .base import CompiledModel, ManipulatorModel
 
 
-_KERNELS: ModelKernels | None = None
 _COMPILED = None
 
 
@@ -59,16 +58,6 @@ def planar2r_compiled():
                                       k.cm_regressor, data, _trig_cache())
         _COMPILED = CompiledModel(fns, data, _trig_cache)
     return _COMPILED
-
-
-def planar2r_kernels() -> ModelKernels:
-    """The compiled kernels of the 2R (compiled or loaded from cache on first use)."""
-    global _KERNELS
-    if _KERNELS is None:
-        from . import _planar2r_kernels as k
-
-        _KERNELS = ModelKernels(k.mass, k.coriolis, k.gravity, k.regressor, k.dynamics)
-    return _KERNELS
 
 
 @dataclass(frozen=True)
@@ -137,31 +126,27 @@ class Planar2R(ManipulatorModel):
                     self.m2 * self.Lc2 * self.g]
         return np.array(rho)
 
-    @property
-    def kernels(self) -> ModelKernels:
-        return planar2r_kernels()
-
     def compiled(self) -> CompiledModel:
         return planar2r_compiled()
 
     def _mass(self, q, rho):
-        out = np.empty((2, 2))
-        self.kernels.mass(q, rho, out)
+        cm, out = self.compiled(), np.empty((2, 2))
+        cm.fns.mass[0](cm.data, cm.make_work(), q, rho, out)
         return out
 
     def _coriolis(self, q, dq, rho):
-        out = np.empty((2, 2))
-        self.kernels.coriolis(q, dq, rho, out)
+        cm, out = self.compiled(), np.empty((2, 2))
+        cm.fns.coriolis[0](cm.data, cm.make_work(), q, dq, rho, out)
         return out
 
     def _gravity(self, q, rho):
-        out = np.empty(2)
-        self.kernels.gravity(q, rho, out)
+        cm, out = self.compiled(), np.empty(2)
+        cm.fns.gravity[0](cm.data, cm.make_work(), q, rho, out)
         return out
 
     def _regressor(self, q, dq, w, a):
-        out = np.empty((2, self.n_params))
-        self.kernels.regressor(q, dq, w, a, out)
+        cm, out = self.compiled(), np.empty((2, self.n_params))
+        cm.fns.regressor[0](cm.data, cm.make_work(), q, dq, w, a, out)
         return out
 
     def forward_kinematics(self, q) -> np.ndarray:

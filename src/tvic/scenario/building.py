@@ -387,13 +387,32 @@ class Builder:
             return None
         load = built.get("load") or Constant(np.zeros(n))
         order = ["scenario", "robot", "controllers", "trajectory", "stiffness", "damping", "load",
-                 "initial", "simulation", "log", "metrics"]
+                 "initial", "simulation", "chain", "log", "metrics"]
         resolved = {k: self.resolved[k] for k in order if k in self.resolved}
         return dict(name=name, description=info.description, seed=seed, resolved=resolved,
                     plant=plant, task=task, load=load, controllers=ctrls, rho0=rho0s,
                     nominal_rho=nominal_rho, q0=q0, dq0=dq0, plant_params=plant_params,
                     sim=sim, windows=windows, log_signals=signals, log_every=log.every,
                     base_dir=self.base, source=source)
+
+    def chain(self, s):
+        """The ``[[chain]]`` tables as a :class:`tvic.simulation.Chain` (errors by key)."""
+        from ..simulation.chain import Chain
+
+        specs = self.p.get("chain") or []
+        if not specs:
+            return None
+        self.resolved["chain"] = [dict(x) for x in specs]
+        try:
+            chain = Chain.from_specs(specs)
+        except TvicError as exc:
+            self.err(str(exc) if str(getattr(exc, "name", "")).startswith("chain")
+                     else f"chain: {exc}")
+            return None
+        if chain.needs_ticks and s.control != "sampled":
+            self.err("simulation.control: expected 'sampled' with chain elements other than "
+                     f"saturation, got {s.control!r}")
+        return chain
 
     def simulation(self, plant, n_ctrl):
         s = self.p["simulation"]
@@ -421,9 +440,6 @@ class Builder:
                          f"s, got {s.control_period}")
         if s.method == "scipy" and s.control != "continuous":
             self.err("simulation.method: expected 'rk4' with control = 'sampled', got 'scipy'")
-        if s.backend == "compiled" and plant.kernels is None:
-            self.err(f"simulation.backend: expected 'auto' or 'python' for robot "
-                     f"'{plant.name}' (no compiled kernels), got 'compiled'")
         n, p = plant.n_dof, plant.n_params
         per_sample = 8 * (8 * n + p + 3 + 2 * n * n)
         total = (n_steps + 1) * per_sample * n_ctrl
@@ -432,7 +448,10 @@ class Builder:
                      f"{total / 1e9:.3g} GB for {n_ctrl} controller(s); expected at most "
                      f"{MAX_LOG_BYTES / 1e9:.3g} GB (shorten the horizon or enlarge dt)")
         sim = {"horizon": s.horizon, "dt": s.dt, "control": s.control,
-               "control_period": s.control_period, "method": s.method, "backend": s.backend}
+               "control_period": s.control_period, "method": s.method}
+        chain = self.chain(s)
+        if chain is not None and not chain.empty:
+            sim["chain"] = chain
         if s.method == "scipy":
             sim.update(rtol=s.rtol, atol=s.atol)
         return sim

@@ -362,9 +362,6 @@ class SimulationSpec(_Strict):
                                                "multiple of dt (sampled control only; default dt)")
     method: Literal["rk4", "scipy"] = Field("rk4", description="fixed-step RK4 or adaptive DOP853 "
                                             "(continuous control only)")
-    backend: Literal["auto", "compiled", "python"] = Field(
-        "auto", description="RK4 engine; 'auto' uses the compiled loop when the robot has "
-        "compiled kernels (planar2r)")
     rtol: PosFloat = Field(1e-10, lt=1, description="relative tolerance of method = 'scipy' [-]")
     atol: PosFloat = Field(1e-12, lt=1, description="absolute tolerance of method = 'scipy'")
 
@@ -410,6 +407,10 @@ class ScenarioSpec(_Strict):
                                         "the profile; -1 is the opposite reading of (1))")
     initial: InitialSpec = Field(InitialSpec(), description="initial state")
     simulation: SimulationSpec = Field(description="time grid and integrator")
+    chain: list[dict] = Field([], max_length=6, description="sensing and actuation elements "
+                              "([[chain]] tables with a 'type': noise, quantization, delay, "
+                              "rate_limit, saturation, packet_drop, and that element's fields; "
+                              "all but saturation need control = 'sampled')")
     log: LogSpec = Field(LogSpec(), description="what signals.npz contains")
     metrics: MetricsSpec = Field(MetricsSpec(), description="metric windows")
 

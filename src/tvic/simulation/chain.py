@@ -33,8 +33,8 @@ from typing import NamedTuple
 import numpy as np
 
 from .. import _validate as V
-from .._nb import inline_kernel, kernel
-from ..errors import ValidationError
+from .._nb import inline_kernel
+from ..errors import ArgumentTypeError, ValidationError
 
 __all__ = ["GaussianNoise", "Quantization", "Delay", "RateLimit", "Saturation", "PacketDrop",
            "Chain", "CHAIN_ELEMENTS", "ELEMENT_NAMES"]
@@ -264,10 +264,15 @@ class Chain:
             kind = sp.pop("type", None)
             if kind not in CHAIN_ELEMENTS:
                 raise ValidationError(f"chain[{i}].type", f"one of {sorted(CHAIN_ELEMENTS)}", kind)
+            etype = CHAIN_ELEMENTS[kind]
+            unknown = sorted(set(sp) - set(etype.__dataclass_fields__))
+            if unknown:
+                raise ValidationError(f"chain[{i}]", f"the fields of {kind} "
+                                      f"({sorted(etype.__dataclass_fields__)})", unknown)
             try:
-                els.append(CHAIN_ELEMENTS[kind](**sp))
-            except TypeError as exc:
-                raise ValidationError(f"chain[{i}]", "the fields of " + kind, str(exc)) from None
+                els.append(etype(**sp))
+            except (ValidationError, ArgumentTypeError) as exc:
+                raise ValidationError(f"chain[{i}].{exc.name}", exc.expected, exc.got) from None
         return cls(tuple(els))
 
     def get(self, kind):

@@ -30,7 +30,7 @@ import numpy as np
 import numba as nb
 
 from .. import _dispatch as D
-from .._nb import cholesky_solve_into, inline_kernel, kernel, solve_into
+from .._nb import cholesky_solve_into, inline_kernel, solve_into
 from .._signal_kernel import signal_eval
 from .chain import actuate, saturate, sense
 
