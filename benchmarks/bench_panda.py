@@ -406,6 +406,32 @@ def main(argv=None):
     print(f"tvic.simulate, {args.horizon:g} s at 1 kHz (RK4, controller at every stage, every "
           f"signal logged at every step): {sim:.2f} s wall, {1e6 * sim / stages:.1f} us per stage")
 
+    # 5b. two independent runs in two threads (the loop releases the GIL) against the same
+    # two runs one after the other
+    import threading
+
+    T2 = min(args.horizon, 5.0)
+    w0 = time.perf_counter()
+    run(T2)
+    run(T2)
+    serial = time.perf_counter() - w0
+    out2 = [None, None]
+
+    def work(i):
+        out2[i] = run(T2)
+
+    th = [threading.Thread(target=work, args=(i,)) for i in range(2)]
+    w0 = time.perf_counter()
+    for x in th:
+        x.start()
+    for x in th:
+        x.join()
+    par = time.perf_counter() - w0
+    assert all(r is not None and r.ok for r in out2)
+    np.testing.assert_array_equal(out2[0].q, out2[1].q)
+    print(f"two {T2:g} s runs: one after the other {serial:.2f} s, in two threads {par:.2f} s "
+          f"(ratio {par / serial:.2f}; the same trajectory in both threads, checked)")
+
     # 6. the naive RK4 loop, on a shorter horizon, checked against tvic.simulate
     T = min(args.naive_horizon, args.horizon)
     w0 = time.perf_counter()

@@ -4,7 +4,8 @@ Runs, side by side over the same full 20 s:
 
 1. tvic's engine, every signal logged at every step (the paper's run);
 2. the same engine with the chain on (1 kHz sampled control, noise on q and dq, a delay of
-   one period, saturation and a 1000 Nm/s rate limit);
+   one period, a 1e5 Nm/s rate limit and saturation at 2000 Nm; with libfranka's 1000 Nm/s
+   the paper's gains lose the trajectory and the run diverges at t = 9.25 s);
 3. a straightforward per-step numpy loop of the same closed loop (MRAC law (10)-(11),
    Theorem 2 gains (27) with the Lambda' term, RK4), checked against 1.;
 4. scipy's solve_ivp (RK45, rtol 1e-6) on the naive right-hand side, reported as
@@ -106,7 +107,7 @@ def main():
     args = ap.parse_args()
     sc = paper_scenario()
     ctrl = sc.mrac()
-    chain = Chain((GaussianNoise(1e-4, 1e-3, seed=0), Delay(1), RateLimit(1000.0),
+    chain = Chain((GaussianNoise(1e-4, 1e-3, seed=0), Delay(1), RateLimit(1.0e5),
                    Saturation(2000.0)))
     t0 = time.perf_counter()
     res = sc.run(ctrl)  # compiles, or loads the cache

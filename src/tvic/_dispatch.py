@@ -30,13 +30,17 @@ _MODELS: dict = {}
 _CONTROLLERS: dict = {}
 
 
-def _jit(f):
-    return nb.njit(cache=True, error_model="numpy", _nrt=False)(f)
+def _jit(f, inline=False):
+    return nb.njit(cache=True, error_model="numpy", _nrt=False,
+                   inline="always" if inline else "never")(f)
 
 
-def register_model(data_cls, mass, coriolis, gravity, bias, regressor) -> None:
+def register_model(data_cls, mass, coriolis, gravity, bias, regressor, inline=False) -> None:
     """Register a model family's kernels (plain Python functions in numba's subset) for
-    its constant-data record class ``data_cls`` (a named tuple class)."""
+    its constant-data record class ``data_cls`` (a named tuple class). ``inline``: compile
+    them into their callers (for small closed forms such as the 2R's, where a call costs
+    more than the arithmetic; a kinematic tree's kernels stay calls, which keeps the
+    engine's compilation short)."""
     fns = (mass, coriolis, gravity, bias, regressor)
     old = _MODELS.get(data_cls)
     if old is not None:
@@ -44,7 +48,7 @@ def register_model(data_cls, mass, coriolis, gravity, bias, regressor) -> None:
             raise ValueError(f"model data class {data_cls.__name__} is registered twice with "
                              "different kernels")
         return
-    _MODELS[data_cls] = tuple(_jit(f) for f in fns)
+    _MODELS[data_cls] = tuple(_jit(f, inline) for f in fns)
 
 
 def register_controller(consts_cls, step, diag) -> None:

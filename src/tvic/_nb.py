@@ -78,7 +78,8 @@ _v = types.float64[::1]
 _m = types.float64[:, ::1]
 
 
-def compile_model_functions(mass, coriolis, gravity, bias, regressor, data, work):
+def compile_model_functions(mass, coriolis, gravity, bias, regressor, data, work,
+                            inline=False):
     """Compile a model's Python kernels eagerly for its ``data`` and ``work`` record types
     and return them as a :class:`tvic.models.base.ModelFns` of first-class functions.
 
@@ -92,7 +93,7 @@ def compile_model_functions(mass, coriolis, gravity, bias, regressor, data, work
     from ._dispatch import register_model
     from .models.base import ModelFns
 
-    register_model(type(data), mass, coriolis, gravity, bias, regressor)
+    register_model(type(data), mass, coriolis, gravity, bias, regressor, inline=inline)
     td, tw = nb.typeof(data), nb.typeof(work)
     sigs = (types.void(td, tw, _v, _v, _m), types.void(td, tw, _v, _v, _v, _m),
             types.void(td, tw, _v, _v, _v), types.void(td, tw, _v, _v, _v, _v),

@@ -43,3 +43,11 @@ def signal_eval(t, breaks, origins, poly, sins, val, d1, d2):
         d1[c] = dp
         d2[c] = dd
 
+
+
+@kernel
+def signal_eval_grid(ts, breaks, origins, poly, sins, vals, d1, d2):
+    """:func:`signal_eval` at each time of ``ts`` (m,): values into the rows of ``vals``
+    (m, n_channels); ``d1``, ``d2`` (n_channels,) are scratch."""
+    for k in range(ts.shape[0]):
+        signal_eval(ts[k], breaks, origins, poly, sins, vals[k], d1, d2)

@@ -174,8 +174,16 @@ class Profile:
         return self.signal.evaluate(t)
 
     def sample(self, t: np.ndarray) -> np.ndarray:
-        """Values on a time grid, shape ``(len(t),) + shape``."""
-        return np.stack([self(ti) for ti in np.asarray(t, dtype=float)])
+        """Values on a time grid, shape ``(len(t),) + shape`` (one compiled loop)."""
+        from ._signal_kernel import signal_eval_grid
+
+        ts = np.ascontiguousarray(np.atleast_1d(np.asarray(t, dtype=float)).ravel())
+        sig = self.signal
+        nch = sig.n_channels
+        vals = np.empty((ts.size, nch))
+        signal_eval_grid(ts, sig.breaks, sig.origins, sig.poly, sig.sins, vals, np.empty(nch),
+                         np.empty(nch))
+        return vals.reshape((ts.size,) + tuple(self.shape))
 
 
 def _vec(name, value):

@@ -55,7 +55,7 @@ def planar2r_compiled():
 
         data = Planar2RData(2)
         fns = compile_model_functions(k.cm_mass, k.cm_coriolis, k.cm_gravity, k.cm_bias,
-                                      k.cm_regressor, data, _trig_cache())
+                                      k.cm_regressor, data, _trig_cache(), inline=True)
         _COMPILED = CompiledModel(fns, data, _trig_cache)
     return _COMPILED
 

@@ -18,6 +18,7 @@ from typing import Annotated, Any, Literal, Optional, Union
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
 from pydantic_core import PydanticCustomError
+from ..simulation.layout import FIELDS as _FIELDS
 
 #: Largest number of numbers in one array of a scenario file (a hostile file with a
 #: huge array is refused before anything is allocated from it).
@@ -366,8 +367,8 @@ class SimulationSpec(_Strict):
     atol: PosFloat = Field(1e-12, lt=1, description="absolute tolerance of method = 'scipy'")
 
 
-SIGNALS = ("t", "q", "dq", "q_d", "dq_d", "e", "de", "tau_a", "tau_e", "rho_hat", "s", "V", "K",
-           "D", "kd_min_eig")
+#: The signals a run logs (the one layout, :mod:`tvic.simulation.layout`).
+SIGNALS = tuple(f.name for f in _FIELDS)
 
 
 class LogSpec(_Strict):
