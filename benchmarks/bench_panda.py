@@ -327,10 +327,10 @@ def main(argv=None):
     pin_total = (costs["pin.crba (gain model)"] + costs["pin.computeCoriolisMatrix"]
                  + costs["pin.computeJointTorqueRegressor x2"])
     model_total = costs["model._mass"] + costs["model._coriolis"] + costs["model._regressor"]
-    law_total = costs["laws.mrac_reference"] + costs["laws.mrac_output"]
     print(f"  Pinocchio calls {pin_total:.1f} us; tvic model methods {model_total:.1f} us "
-          f"(wrapping {model_total - pin_total:.1f} us); law kernels {law_total:.1f} us; "
-          f"rest of MRAC.__call__ {med - model_total - law_total:.1f} us")
+          f"(wrapping {model_total - pin_total:.1f} us). The law kernels are compiled to be "
+          "called from compiled code: timed one by one from Python they measure numba's "
+          "argument handling, not the law; the compiled step below times them in place.")
 
     # 3. lean step, same kernels
     tau_l, rd_l = lean(q, dq, ref, rho_hat)

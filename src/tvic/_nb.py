@@ -11,9 +11,12 @@ import warnings
 import numba as nb
 import numpy as np
 from numba import types
-from numba.core.errors import NumbaExperimentalFeatureWarning
+from numba.core.errors import NumbaExperimentalFeatureWarning, NumbaIRAssumptionWarning
 
 warnings.filterwarnings("ignore", category=NumbaExperimentalFeatureWarning)
+# numba's own pedantic SSA check warns about the inlined dispatch wrappers of tvic._dispatch
+# while it compiles them; the compiled code is tested against references, the warning is noise
+warnings.filterwarnings("ignore", category=NumbaIRAssumptionWarning)
 
 
 def _invalidate_stale_cache() -> None:
