@@ -312,9 +312,11 @@ class Controller:
         cc = self.compiled()
         cm = self.model.compiled()
         w, mw = self.new_workspace() if work is None else work
-        q = V.array("q", q, (n,))
-        dq = V.array("dq", dq, (n,))
-        x = V.array("state", state, (self.n_state,)) if self.n_state else np.zeros(0)
+        # non-finite states are the law's to refuse (NumericalError), as in the engine
+        q = V.array("q", q, (n,), finite=False)
+        dq = V.array("dq", dq, (n,), finite=False)
+        x = (V.array("state", state, (self.n_state,), finite=False) if self.n_state
+             else np.zeros(0))
         te = np.zeros(n) if tau_e is None else V.array("tau_e", tau_e, (n,))
         rr = ReferenceRecord.of(ref)
         tau, A, dx = np.zeros(n), np.zeros((n, n)), np.zeros(self.n_state)
