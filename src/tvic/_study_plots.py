@@ -48,7 +48,8 @@ def load_spans(study):
 
 def events(study):
     """``(t, label)`` of the scenario's events inside the horizon: the switches of a
-    piecewise q_d and a payload's pick-up and release."""
+    piecewise q_d, a payload's pick-up and release, and the first tick at which each run's
+    saturation, rate limit or packet drops acted (from the chain's counters)."""
     sc = study.scenario or {}
     T = float(sc.get("simulation", {}).get("horizon", np.inf) or np.inf)
     out = []
@@ -64,6 +65,15 @@ def events(study):
         out.append((float(pay["t_pick"]), "payload picked up"))
         if pay.get("t_release") is not None:
             out.append((float(pay["t_release"]), "payload released"))
+    names = {"saturation": "saturation", "rate_limit": "rate limit", "packet_drop": "drops"}
+    for label, r in getattr(study, "results", {}).items():
+        counters = (getattr(r, "meta", None) or {}).get("chain_counters") or {}
+        for key, what in names.items():
+            c = counters.get(key)
+            if c and c.get("count") and c.get("first_t") is not None:
+                who = f"{label}: " if len(study.results) > 1 else ""
+                out.append((float(c["first_t"]), f"{who}{what} {c['first_t']:.3g}-"
+                            f"{c['last_t']:.3g} s"))
     return [(t, lab) for t, lab in out if 0.0 <= t <= T]
 
 

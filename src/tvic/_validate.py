@@ -99,8 +99,14 @@ def spd(name: str, value, n: int | None = None, *, tol: float = 0.0) -> np.ndarr
     scale = max(1.0, float(np.max(np.abs(a)))) if a.size else 1.0
     if np.max(np.abs(a - a.T), initial=0.0) > 1e-9 * scale:
         raise ValidationError(name, "a symmetric matrix", a)
-    a = 0.5 * (a + a.T)
-    lam = float(np.linalg.eigvalsh(a)[0]) if a.size else 1.0
+    with np.errstate(over="ignore"):
+        a = 0.5 * a + 0.5 * a.T
+    if a.size and float(np.max(np.abs(a))) > 1e150:
+        raise ValidationError(name, "a matrix with entries of magnitude at most 1e150", a)
+    try:
+        lam = float(np.linalg.eigvalsh(a)[0]) if a.size else 1.0
+    except np.linalg.LinAlgError:
+        raise ValidationError(name, "a matrix whose eigenvalues can be computed", a) from None
     if not lam > tol:
         raise ValidationError(name, f"a positive-definite matrix (smallest eigenvalue {lam:.4g})", a)
     return np.ascontiguousarray(a)
