@@ -202,6 +202,28 @@ class CompiledController(NamedTuple):
     acc_feedback: bool   #: whether ``A`` can be non-zero (law (4) with a constant H)
 
 
+def write_diag(out, s, has_s, V, kd, D):
+    """The diagnostics block of a ``diag`` function: ``out = (s or NaN (n), V, kd, D (n*n))``
+    (compiled, inlined into the types' ``diag``)."""
+    n = D.shape[0]
+    for i in range(n):
+        out[i] = s[i] if has_s else np.nan
+    out[n] = V
+    out[n + 1] = kd
+    for i in range(n):
+        for j in range(n):
+            out[n + 2 + i * n + j] = D[i, j]
+
+
+def _inline(f):
+    import numba as nb
+
+    return nb.njit(cache=True, error_model="numpy", _nrt=False, inline="always")(f)
+
+
+write_diag = _inline(write_diag)
+
+
 # --- compilation of a type's step and diag for concrete record types -------------------
 _COMPILED: dict = {}
 

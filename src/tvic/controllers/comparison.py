@@ -35,7 +35,7 @@ from ..errors import ValidationError
 from ..models.base import ManipulatorModel
 from .. import _dispatch as D
 from . import laws
-from .base import NONFINITE_INPUT, NONFINITE_OUTPUT, OK, Controller, register
+from .base import NONFINITE_INPUT, NONFINITE_OUTPUT, OK, Controller, register, write_diag
 
 __all__ = ["Comparison", "comparison_controller"]
 
@@ -74,14 +74,8 @@ def _step(c, w, md, mw, t, q, dq, ref, x, tau_e, tau, A, dx):
 
 
 def _diag(c, w, md, mw, q, dq, ref, x, Mp, rho_p, out):
-    n = q.shape[0]
-    for i in range(n):
-        out[i] = np.nan
-    out[n] = laws.remark1_lyapunov(c.alpha, w.e, w.de, w.Md, ref.K, w.D)
-    out[n + 1] = np.nan
-    for i in range(n):
-        for j in range(n):
-            out[n + 2 + i * n + j] = w.D[i, j]
+    write_diag(out, w.e, False, laws.remark1_lyapunov(c.alpha, w.e, w.de, w.Md, ref.K, w.D),
+               np.nan, w.D)
 
 
 @register("comparison")

@@ -26,7 +26,7 @@ from ..errors import ValidationError
 from ..models.base import ManipulatorModel
 from .. import _dispatch as D
 from . import laws
-from .base import NONFINITE_INPUT, NONFINITE_OUTPUT, OK, Controller, register
+from .base import NONFINITE_INPUT, NONFINITE_OUTPUT, OK, Controller, register, write_diag
 
 __all__ = ["ModelBased", "ModelBasedConsts"]
 
@@ -89,17 +89,11 @@ def _step(c, w, md, mw, t, q, dq, ref, x, tau_e, tau, A, dx):
 
 def _diag(c, w, md, mw, q, dq, ref, x, Mp, rho_p, out):
     """Remark 1's V with this controller's H and alpha, and D; s and K_D do not apply."""
-    n = q.shape[0]
-    for i in range(n):
-        out[i] = np.nan
     if c.h_model:
-        out[n] = laws.remark1_lyapunov(c.alpha, w.e, w.de, w.Mh, ref.K, w.D)
+        V = laws.remark1_lyapunov(c.alpha, w.e, w.de, w.Mh, ref.K, w.D)
     else:
-        out[n] = laws.remark1_lyapunov(c.alpha, w.e, w.de, c.H, ref.K, w.D)
-    out[n + 1] = np.nan
-    for i in range(n):
-        for j in range(n):
-            out[n + 2 + i * n + j] = w.D[i, j]
+        V = laws.remark1_lyapunov(c.alpha, w.e, w.de, c.H, ref.K, w.D)
+    write_diag(out, w.e, False, V, np.nan, w.D)
 
 
 @register("model_based")

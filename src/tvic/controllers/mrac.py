@@ -39,7 +39,8 @@ from ..errors import ValidationError
 from ..models.base import ManipulatorModel
 from .. import _dispatch as D
 from . import laws
-from .base import NONFINITE_INPUT, NONFINITE_OUTPUT, OK, SINGULAR_GAIN, Controller, register
+from .base import (NONFINITE_INPUT, NONFINITE_OUTPUT, OK, SINGULAR_GAIN, Controller, register,
+                   write_diag)
 
 __all__ = ["MRAC", "MRACConsts"]
 
@@ -107,20 +108,14 @@ def _step(c, w, md, mw, t, q, dq, ref, x, tau_e, tau, A, dx):
 
 def _diag(c, w, md, mw, q, dq, ref, x, Mp, rho_p, out):
     """s, Theorem 1's V (plant's M and true rho), lambda_min(sym K_D) and D of (32)."""
-    n = q.shape[0]
     s, tmp = w.vec[6], w.vec[0]
     rho_err, tmpp = w.pv[1], w.pv[2]
     Mg, KD, S, Dm = w.mat[0], w.mat[3], w.mat[4], w.mat[5]
-    for i in range(n):
-        out[i] = s[i]
     for k in range(x.shape[0]):
         rho_err[k] = x[k] - rho_p[k]
-    out[n] = laws.mrac_lyapunov(s, Mp, rho_err, c.Gamma, c.gdiag, tmp, tmpp)
-    out[n + 1] = sym_min_eig(KD, S)
     laws.theorem2_damping(c.gamma, ref.K, Mg, Dm)
-    for i in range(n):
-        for j in range(n):
-            out[n + 2 + i * n + j] = Dm[i, j]
+    write_diag(out, s, True, laws.mrac_lyapunov(s, Mp, rho_err, c.Gamma, c.gdiag, tmp, tmpp),
+               sym_min_eig(KD, S), Dm)
 
 
 @register("mrac")
