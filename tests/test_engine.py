@@ -255,3 +255,19 @@ def test_engine_refuses_inconsistent_settings():
     with pytest.raises(ValidationError, match="chain"):
         SC.run(ModelBased(PLANT, PLANT.parameters(), H=np.eye(2), damping_gamma=0.04),
                horizon=0.1, chain=Chain((Saturation(10.0),)))
+
+
+def test_scipy_method_keeps_partial_results_within_its_budget():
+    """A stiff start (initial.dq = 1e12) that DOP853 cannot step through: the run stops by
+    its budget of right-hand-side evaluations, keeps what it integrated, and says why; an
+    ordinary scipy run agrees with RK4 on the grid."""
+    r = SC.run(SC.mrac(), horizon=0.5, method="scipy", dq0=[1e12, 0.0], max_evaluations=20000)
+    assert r.status in ("failed", "diverged") and r.message
+    assert r.meta["rhs_evaluations"] <= 20001
+    assert np.all(np.isfinite(r.q)) and np.all(np.isfinite(r.tau_a))
+    ok = SC.run(SC.mrac(), horizon=0.2, method="scipy")
+    rk = SC.run(SC.mrac(), horizon=0.2)
+    assert ok.ok and ok.n_samples == 201
+    np.testing.assert_allclose(ok.q, rk.q, atol=1e-6)  # RK4 at 1 ms is within 1.2e-7 rad here
+    late = SC.run(SC.mrac(), horizon=0.5, method="scipy", max_seconds=1e-3)
+    assert late.status == "failed" and "wall-clock" in late.message and late.n_samples >= 1
