@@ -297,13 +297,17 @@ def test_interrupted_run_saves_what_it_computed(tmp_path, sig, code):
     assert study.status == "interrupted"
     runs = json.loads((out / "runs.json").read_text())
     assert runs["__study__"]["status"] == "interrupted"
-    assert runs["mrac"]["status"] == "interrupted"
-    assert runs["fixed"]["status"] == "interrupted"  # never started
+    # the compiled engine runs the Panda's 60 s in about 2 s, so the signal can land in the
+    # first controller's run or in the second's: the runs before it are complete, the one it
+    # hit and those after are "interrupted" (never started ones included)
+    st = [runs["mrac"]["status"], runs["fixed"]["status"]]
+    assert st in (["interrupted", "interrupted"], ["ok", "interrupted"]), st
     assert json.loads((out / "metrics.json").read_text())["status"] == "interrupted"
-    if "mrac" in study.results:  # an engine that returns its partial run
-        n = study["mrac"].n_samples
-        assert 1 < n < 60_001
-        assert np.all(np.isfinite(study["mrac"].signals["q"]))
+    hit = "mrac" if st[0] == "interrupted" else "fixed"
+    if hit in study.results:  # the engine returns its partial run
+        n = study[hit].n_samples
+        assert 1 <= n < 60_001
+        assert np.all(np.isfinite(study[hit].signals["q"]))
     assert _cli("plot", out, "-q").exit_code == 0
 
 
