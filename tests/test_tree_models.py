@@ -16,6 +16,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from compiled_calls import Compiled
 from tvic.models import Planar2R
 from tvic.models.base_params import BaseParameterModel
 from tvic.models.mismatch import nominal_model, payload_schedule, perturbed, with_payload
@@ -28,36 +29,6 @@ def _rel(x, ref, floor=1e-300):
     return float(np.max(np.abs(np.asarray(x) - ref)) / max(np.max(np.abs(ref)), floor))
 
 
-class Compiled:
-    def __init__(self, model):
-        self.cm = model.compiled()
-        self.w = self.cm.make_work()
-        self.n, self.p = model.n_dof, model.n_params
-
-    def M(self, q, rho):
-        out = np.zeros((self.n, self.n))
-        self.cm.fns.mass[0](self.cm.data, self.w, q, rho, out)
-        return out
-
-    def C(self, q, dq, rho):
-        out = np.zeros((self.n, self.n))
-        self.cm.fns.coriolis[0](self.cm.data, self.w, q, dq, rho, out)
-        return out
-
-    def N(self, q, rho):
-        out = np.zeros(self.n)
-        self.cm.fns.gravity[0](self.cm.data, self.w, q, rho, out)
-        return out
-
-    def h(self, q, dq, rho):
-        out = np.zeros(self.n)
-        self.cm.fns.bias[0](self.cm.data, self.w, q, dq, rho, out)
-        return out
-
-    def Y(self, q, dq, v, a):
-        out = np.zeros((self.n, self.p))
-        self.cm.fns.regressor[0](self.cm.data, self.w, q, dq, v, a, out)
-        return out
 
 
 @pytest.fixture(scope="module")
