@@ -25,6 +25,7 @@ Python's signal handlers run between them). Whatever was computed is kept.
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -589,6 +590,50 @@ class ControlStepper:
         x0 = controller.initial_state(rho0)
         z = np.zeros(n)
         self._P, self._Cm, self._ctl, self._g, _, self._S, self._cs = self.cl.workspace(z, z, x0)
+        # the measured state, copied into fixed float64 buffers (so that the compiled entry
+        # points below always see the types they were compiled for)
+        self._q, self._dq, self._a = np.zeros(n), np.zeros(n), np.zeros(n)
+        self._entry = None
+
+    def _resolve_entry_points(self):
+        """The compiled entry points of ``eval_slot`` and ``tick`` for this stepper's record
+        types (numba's per-call type resolution of the records costs about ten times the
+        control step itself); None when they cannot be resolved (the dispatchers are then
+        used, with the same result)."""
+        import numba
+
+        def entry(f, args):
+            try:
+                return f.overloads[tuple(numba.typeof(a) for a in args)].entry_point
+            except (KeyError, AttributeError, ValueError, TypeError):
+                return None
+
+        ev = entry(E.eval_slot, (self.cl.T, self._g, 0.0))
+        tk = entry(E.tick, (self._Cm, self._ctl, self._g, self._S, self.cl.chain_consts,
+                            self._cs, 0.0, self._q, self._dq, self._S.x, self._a, self.period))
+        return (ev, tk) if ev is not None and tk is not None else None
+
+    @property
+    def reference(self):
+        """The task at the last tick: a :class:`tvic.controllers.ReferenceRecord` (``qd``,
+        ``dqd``, ``ddqd`` [rad, rad/s, rad/s^2], ``K``, ``dK``, ``D``); copies."""
+        r = self._g.ref
+        return type(r)(*(a.copy() for a in r))
+
+    @property
+    def torque_command(self) -> np.ndarray:
+        """The torque the controller commanded at the last tick, before the actuation chain
+        [Nm], shape (n,) (a copy)."""
+        return self._S.tau_cmd.copy()
+
+    def _vector(self, name, value, buf):
+        """``value`` itself when it is a finite contiguous float64 vector of length n (the
+        common case, e.g. MuJoCo's ``qpos``), else validated and copied into ``buf``."""
+        if (type(value) is np.ndarray and value.dtype == np.float64 and value.shape == buf.shape
+                and value.flags.c_contiguous and math.isfinite(sum(value.tolist()))):
+            return value
+        buf[:] = V.array(name, value, buf.shape)
+        return buf
 
     @property
     def state(self) -> np.ndarray:
@@ -611,14 +656,29 @@ class ControlStepper:
         """
         from ..errors import NumericalError
 
-        n = self.cl.n
-        q = V.array("q", q, (n,))
-        dq = V.array("dq", dq, (n,))
-        a = np.zeros(n) if ddq is None else V.array("ddq", ddq, (n,))
-        t = V.scalar("t", t)
-        E.eval_slot(self.cl.T, self._g, t)
-        st = E.tick(self._Cm, self._ctl, self._g, self._S, self.cl.chain_consts, self._cs, t, q,
+        q = self._vector("q", q, self._q)
+        dq = self._vector("dq", dq, self._dq)
+        if ddq is None:
+            self._a[:] = 0.0
+            a = self._a
+        else:
+            a = self._vector("ddq", ddq, self._a)
+        t = float(t) if type(t) is float and math.isfinite(t) else V.scalar("t", t)
+        if self._entry is None:
+            # first tick: through the dispatchers (compiles or loads), then the entry points
+            E.eval_slot(self.cl.T, self._g, t)
+            st = E.tick(self._Cm, self._ctl, self._g, self._S, self.cl.chain_consts, self._cs,
+                        t, q, dq, self._S.x, a, self.period)
+            self._entry = self._resolve_entry_points() or False
+        elif self._entry:
+            ev, tk = self._entry
+            ev(self.cl.T, self._g, t)
+            st = tk(self._Cm, self._ctl, self._g, self._S, self.cl.chain_consts, self._cs, t, q,
                     dq, self._S.x, a, self.period)
+        else:
+            E.eval_slot(self.cl.T, self._g, t)
+            st = E.tick(self._Cm, self._ctl, self._g, self._S, self.cl.chain_consts, self._cs,
+                        t, q, dq, self._S.x, a, self.period)
         if st != E.OK:
             self._S.info[0], self._S.info[1] = st, 0
             raise NumericalError(failure_message(self._S, 0.0, self.cl.plant, self.cl.controller))
