@@ -68,7 +68,7 @@ class Wall:
     t_on: float = 0.0
     solref: tuple = DEFAULT_SOLREF
     solimp: tuple = DEFAULT_SOLIMP
-    half_size: float = 0.5
+    half_size: float = 2.0
     thickness: float = 0.05
     friction: float = 0.0
     name: str = "wall"
