@@ -593,6 +593,7 @@ class ControlStepper:
         # the measured state, copied into fixed float64 buffers (so that the compiled entry
         # points below always see the types they were compiled for)
         self._q, self._dq, self._a = np.zeros(n), np.zeros(n), np.zeros(n)
+        self._zero = np.zeros(n)  # the acceleration passed without one (read only)
         self._entry = None
 
     def _resolve_entry_points(self):
@@ -654,32 +655,27 @@ class ControlStepper:
         NumericalError
             When the controller stops or too many packets were dropped.
         """
-        from ..errors import NumericalError
-
         q = self._vector("q", q, self._q)
         dq = self._vector("dq", dq, self._dq)
-        if ddq is None:
-            self._a[:] = 0.0
-            a = self._a
-        else:
-            a = self._vector("ddq", ddq, self._a)
-        t = float(t) if type(t) is float and math.isfinite(t) else V.scalar("t", t)
-        if self._entry is None:
-            # first tick: through the dispatchers (compiles or loads), then the entry points
-            E.eval_slot(self.cl.T, self._g, t)
-            st = E.tick(self._Cm, self._ctl, self._g, self._S, self.cl.chain_consts, self._cs,
-                        t, q, dq, self._S.x, a, self.period)
-            self._entry = self._resolve_entry_points() or False
-        elif self._entry:
-            ev, tk = self._entry
-            ev(self.cl.T, self._g, t)
-            st = tk(self._Cm, self._ctl, self._g, self._S, self.cl.chain_consts, self._cs, t, q,
-                    dq, self._S.x, a, self.period)
+        a = self._zero if ddq is None else self._vector("ddq", ddq, self._a)
+        t = t if type(t) is float and math.isfinite(t) else V.scalar("t", t)
+        if self._entry:
+            ev, tk, g_args, t_args = self._entry
+            ev(*g_args, t)
+            st = tk(*t_args, t, q, dq, self._S.x, a, self.period)
         else:
             E.eval_slot(self.cl.T, self._g, t)
             st = E.tick(self._Cm, self._ctl, self._g, self._S, self.cl.chain_consts, self._cs,
                         t, q, dq, self._S.x, a, self.period)
+            if self._entry is None:
+                # the first tick went through the dispatchers (compiling or loading the
+                # code); the next ones call the entry points
+                ep = self._resolve_entry_points()
+                self._entry = (*ep, (self.cl.T, self._g), (self._Cm, self._ctl, self._g,
+                               self._S, self.cl.chain_consts, self._cs)) if ep else False
         if st != E.OK:
+            from ..errors import NumericalError
+
             self._S.info[0], self._S.info[1] = st, 0
             raise NumericalError(failure_message(self._S, 0.0, self.cl.plant, self.cl.controller))
         return self._S.tau_hold.copy()
