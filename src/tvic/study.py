@@ -81,8 +81,13 @@ def run_study(scenario, progress=None) -> "StudyResult":
     -------
     StudyResult
     """
+    from .errors import ValidationError
     from .simulation import simulate
 
+    engine = (getattr(scenario, "engine", None) or {}).get("plant", {}).get("engine", "tvic")
+    if engine != "tvic":
+        raise ValidationError("plant.engine", "'tvic' for tvic's own plant (run the MuJoCo "
+                              "plant with `tvic mujoco FILE` or tvic.mujoco)", engine)
     results, walls, not_run = {}, {}, {}
     labels = list(scenario.controllers)
     total = len(labels)

@@ -77,6 +77,11 @@ class Scenario:
         Decimation of the written signals.
     base_dir : Path or None
         Folder relative paths were resolved against.
+    source : str
+        The file read.
+    engine : dict or None
+        The resolved [plant] table (``engine``, ``timestep``, ``integrator``, ...) and
+        ``contact``, the resolved [[contact]] tables (see :mod:`tvic.mujoco`).
     """
 
     name: str
@@ -98,6 +103,7 @@ class Scenario:
     log_every: int
     base_dir: Path | None = None
     source: str = ""
+    engine: dict | None = None
 
     def dumps(self) -> str:
         """The resolved scenario as TOML text."""

@@ -378,6 +378,7 @@ class Builder:
         signals = S.SIGNALS if log.signals == "all" else tuple(dict.fromkeys(("t",) +
                                                                              tuple(log.signals)))
         self.resolved["log"] = dump(log)
+        engine = self.engine(plant, sim)
         if self.errors:
             return None
         try:
@@ -387,13 +388,46 @@ class Builder:
             return None
         load = built.get("load") or Constant(np.zeros(n))
         order = ["scenario", "robot", "controllers", "trajectory", "stiffness", "damping", "load",
-                 "initial", "simulation", "chain", "log", "metrics"]
+                 "initial", "simulation", "chain", "log", "metrics", "plant", "contact"]
         resolved = {k: self.resolved[k] for k in order if k in self.resolved}
         return dict(name=name, description=info.description, seed=seed, resolved=resolved,
                     plant=plant, task=task, load=load, controllers=ctrls, rho0=rho0s,
                     nominal_rho=nominal_rho, q0=q0, dq0=dq0, plant_params=plant_params,
                     sim=sim, windows=windows, log_signals=signals, log_every=log.every,
-                    base_dir=self.base, source=source)
+                    base_dir=self.base, source=source, engine=engine)
+
+    def engine(self, plant, sim):
+        """The [plant] table and the [[contact]] tables, resolved (``tvic mujoco`` builds
+        the MuJoCo plant from them; tvic's own plant ignores them only when engine =
+        'tvic' and there is no contact)."""
+        pl = self.p.get("plant") or S.PlantSpec()
+        contacts = self.p.get("contact") or []
+        d = dump(pl)
+        if pl != S.PlantSpec():
+            self.resolved["plant"] = d
+        if contacts:
+            self.resolved["contact"] = [dump(c) for c in contacts]
+        if pl.engine == "tvic" and (contacts or "timestep" in d):
+            self.err("plant.engine: expected 'mujoco' with [[contact]] tables or a timestep "
+                     "(tvic's own plant has neither), got 'tvic'")
+        if pl.engine == "mujoco" and getattr(plant, "name", "") != "planar2r":
+            self.err("plant.engine: 'mujoco' is available for robot.name = 'planar2r' in "
+                     "scenario files (tvic.mujoco.MujocoPlant.from_urdf from Python for URDF "
+                     f"arms), got robot {getattr(plant, 'name', plant)!r}")
+        if pl.engine == "mujoco" and sim and sim.get("control") != "sampled":
+            self.err("simulation.control: expected 'sampled' with plant.engine = 'mujoco' (the "
+                     "controller runs once per control period, zero-order hold), got "
+                     f"{sim.get('control')!r}")
+        for i, c in enumerate(contacts):
+            need = ("normal",) if c.type == "wall" else ("body", "force", "t_off")
+            for k in need:
+                if getattr(c, k) is None:
+                    self.err(f"contact[{i}].{k}: required for type = {c.type!r}")
+            wrong = ("body", "force", "t_off") if c.type == "wall" else ("normal",)
+            for k in wrong:
+                if getattr(c, k) is not None:
+                    self.err(f"contact[{i}].{k}: not a key of type = {c.type!r}")
+        return {"plant": d, "contact": [dump(c) for c in contacts]}
 
     def chain(self, s):
         """The ``[[chain]]`` tables as a :class:`tvic.simulation.Chain` (errors by key)."""

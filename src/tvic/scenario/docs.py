@@ -55,6 +55,8 @@ SECTIONS = [
     ("[log]", S.LogSpec),
     ("[metrics]", S.MetricsSpec),
     ("[[metrics.windows]] (or inline tables in metrics.windows)", S.WindowSpec),
+    ("[plant]", S.PlantSpec),
+    ("[[contact]]", S.ContactSpec),
 ]
 
 PROFILES = [

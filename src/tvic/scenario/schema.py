@@ -391,6 +391,54 @@ class MetricsSpec(_Strict):
         "[0, horizon] is always added first")
 
 
+# --- the MuJoCo plant and contact (tvic.mujoco; extra tvic[mujoco]) -------------------
+
+#: Largest number of [[contact]] tables.
+MAX_CONTACTS = 16
+
+
+class PlantSpec(_Strict):
+    """Which physics integrates the plant: tvic's own RK4, or MuJoCo (``tvic mujoco``)."""
+
+    engine: Literal["tvic", "mujoco"] = Field(
+        "tvic", description="'tvic' (tvic's RK4 plant) or 'mujoco' (MuJoCo's, run with "
+        "`tvic mujoco`; planar2r only, needs tvic[mujoco])")
+    timestep: Optional[PosFloat] = Field(None, le=1.0, description="MuJoCo's step [s] "
+                                         "(default simulation.dt); the control period is a "
+                                         "whole multiple of it")
+    integrator: Literal["rk4", "euler", "implicit", "implicitfast"] = Field(
+        "rk4", description="MuJoCo's integrator")
+    tip_radius: PosFloat = Field(0.02, le=1.0, description="radius of the sphere at the tip "
+                                 "that touches the walls [m]")
+
+
+class ContactSpec(_Strict):
+    """A wall the tip touches, or a push on a link (MuJoCo plant only)."""
+
+    type: Literal["wall", "push"] = Field(description="'wall' (a compliant box; the tip "
+                                          "sphere collides with it) or 'push' (a force on a "
+                                          "link)")
+    point: Array = Field(description="wall: a point of its face, world frame [m] (2 or 3 "
+                         "numbers); push: the point of the body pushed, in its frame [m]")
+    normal: Optional[Array] = Field(None, description="wall: outward normal of the face "
+                                    "(towards the arm), 2 or 3 numbers")
+    t_on: Time = Field(0.0, description="wall: present on t > t_on [s] (0: from the start); "
+                       "push: on (t_on, t_off]")
+    t_off: Optional[Time] = Field(None, description="push: end of the push [s]")
+    solref: list[float] = Field([0.02, 1.0], min_length=2, max_length=2, description=
+                                "wall: MuJoCo's solref (timeconst [s], dampratio), or "
+                                "(-stiffness [N/m], -damping [N s/m])")
+    solimp: list[float] = Field([0.9, 0.95, 0.001, 0.5, 2.0], min_length=5, max_length=5,
+                                description="wall: MuJoCo's solimp (d0, d_width, width [m], "
+                                "midpoint, power)")
+    friction: NonNegFloat = Field(0.0, description="wall: sliding friction coefficient (0: "
+                                  "frictionless, the force along the normal only)")
+    body: Optional[Annotated[str, Field(max_length=200)]] = Field(
+        None, description="push: the body pushed ('link1', 'link2')")
+    force: Optional[Array] = Field(None, description="push: the force, world frame [N] (2 or "
+                                   "3 numbers)")
+
+
 class ScenarioSpec(_Strict):
     """The whole file (sections are validated one by one so that all errors are reported)."""
 
@@ -414,6 +462,11 @@ class ScenarioSpec(_Strict):
                               "all but saturation need control = 'sampled')")
     log: LogSpec = Field(LogSpec(), description="what signals.npz contains")
     metrics: MetricsSpec = Field(MetricsSpec(), description="metric windows")
+    plant: PlantSpec = Field(PlantSpec(), description="the physics of the plant: tvic's RK4 "
+                             "or MuJoCo (engine, timestep, integrator)")
+    contact: list[ContactSpec] = Field([], max_length=MAX_CONTACTS, description="walls and "
+                                       "pushes ([[contact]] tables with a 'type'; MuJoCo "
+                                       "plant only)")
 
 
 SECTIONS = tuple(ScenarioSpec.model_fields)
