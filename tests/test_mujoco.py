@@ -1,0 +1,289 @@
+"""The MuJoCo plant (tvic.mujoco): the 2R's MJCF against the paper's equations, the
+cross-check against tvic's RK4 plant, contact against the target impedance (31), pictures
+with and without GL, the missing extra, and the scenario-file and CLI entry points."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+
+from tvic.controllers import MRAC
+from tvic.errors import ConfigError, MissingDependencyError, ValidationError
+from tvic.models import Planar2R
+from tvic.paper import paper_scenario
+
+mujoco = pytest.importorskip("mujoco")
+
+from tvic.mujoco import MujocoPlant, Push, Wall, require_mujoco, simulate_mujoco  # noqa: E402
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def spec_mass(p, q):
+    """SPEC section 1 / paper (37), from the link parameters (hand derivation)."""
+    r1 = p["I1"] + p["m1"] * p["Lc1"] ** 2 + p["I2"] + p["m2"] * (p["L1"] ** 2 + p["Lc2"] ** 2)
+    r2 = p["I2"] + p["m2"] * p["Lc2"] ** 2
+    r3 = p["m2"] * p["L1"] * p["Lc2"]
+    c2 = np.cos(q[1])
+    return np.array([[r1 + 2 * r3 * c2, r2 + r3 * c2], [r2 + r3 * c2, r2]]), r3
+
+
+def spec_coriolis_dq(p, q, dq):
+    _, r3 = spec_mass(p, q)
+    h = r3 * np.sin(q[1])
+    C = np.array([[-h * dq[1], -h * (dq[0] + dq[1])], [h * dq[0], 0.0]])
+    return C @ dq
+
+
+PARAMS = [dict(m1=2.0, m2=2.0, L1=0.5, L2=0.6, Lc1=0.3, Lc2=0.4, I1=0.18, I2=0.32),
+          dict(m1=1.3, m2=0.7, L1=0.45, L2=0.35, Lc1=0.2, Lc2=0.15, I1=0.05, I2=0.011)]
+
+
+@pytest.mark.parametrize("p", PARAMS)
+def test_mjcf_2r_mass_and_coriolis_match_the_paper_to_1e12(p, rng):
+    plant = MujocoPlant.planar2r(Planar2R(**p))
+    for _ in range(20):
+        q, dq = rng.uniform(-np.pi, np.pi, 2), rng.uniform(-5, 5, 2)
+        M_ref, _ = spec_mass(p, q)
+        np.testing.assert_allclose(plant.mass_matrix(q), M_ref, rtol=0, atol=1e-12)
+        Cdq, N = plant.bias(q, dq)
+        np.testing.assert_allclose(Cdq, spec_coriolis_dq(p, q, dq), rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(N, np.zeros(2))
+
+
+def test_free_space_mjcf_has_no_damping_armature_friction_or_contact():
+    m = MujocoPlant.planar2r(timestep=2e-3, integrator="rk4").mj_model
+    assert np.all(m.dof_damping == 0) and np.all(m.dof_armature == 0)
+    assert np.all(m.dof_frictionloss == 0)
+    assert m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT
+    assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4 and m.opt.timestep == 2e-3
+    np.testing.assert_array_equal(m.opt.gravity, np.zeros(3))
+
+
+def test_paper_scenario_on_mujoco_matches_tvic_rk4_sampled_within_1e3():
+    """The paper's 20 s on MuJoCo (RK4, 1 ms) against tvic's RK4 plant under the same
+    sampled control (1 ms, zero-order hold). Both step the same grid and the controller sees
+    the same states at the same ticks (the task as written at t_k, so both take the first
+    piece of (39) at t = 6 s): until the load switches on at 10 s the runs agree to rounding.
+    After it they differ only through the load on the step that starts at a breakpoint
+    (tvic's RK4 evaluates (40) at the stage times, MuJoCo holds the mid-step value)."""
+    from tvic.simulation import simulate
+
+    P, sc = Planar2R.paper(), paper_scenario()
+    r = simulate_mujoco(MujocoPlant.planar2r(), MRAC.paper(P), sc.task, sc.load, horizon=20.0)
+    s = simulate(P, MRAC.paper(P), sc.task, sc.load, horizon=20.0, control="sampled",
+                 control_period=1e-3)
+    assert r.ok and s.ok
+    assert r.meta["integrator"] == "RK4" and r.meta["timestep"] == 1e-3
+    np.testing.assert_array_equal(r.t, s.t)
+    before = r.t <= 10.0
+    assert np.max(np.abs(r.q[before] - s.q[before])) < 1e-12
+    rmse = np.sqrt(np.mean((r.q - s.q) ** 2, axis=0))
+    assert np.all(rmse < 1e-3), rmse
+    # the held torque is the stepper's command, the applied load the mid-step value
+    np.testing.assert_array_equal(r.tau_e[10000], sc.load(10.0005))
+
+
+def _wall_run():
+    from tvic.mujoco.scenario import run_scenario
+    from tvic.scenario import load_scenario
+
+    sc = load_scenario(EXAMPLES / "contact_wall.toml")
+    return sc, run_scenario(sc)["mrac"]
+
+
+def test_wall_contact_force_against_the_target_impedance():
+    """At rest against the wall the MRAC law gives tau_a = -K(t) e exactly, so the contact
+    torque MuJoCo measures equals K(t) e, before and after K doubles; the force is then at
+    most lambda_max(K) |e| / |J^T n| (|J^T n| f = |K e|); the tip's distance behind its
+    desired position is the desired depth plus the tip radius minus the penetration."""
+    from tvic.mujoco.contact import impedance_check, tip_jacobian
+
+    sc, r = _wall_run()
+    assert r.ok
+    w = Wall(point=[0.85, 0.0], normal=[-1.0, 0.0])
+    f, pen = r.f_contact[:, 0], r.penetration[:, 0]
+    assert np.all(np.isfinite(f)) and np.all(f >= 0) and np.all(np.isfinite(pen))
+    assert f.max() > 0 and pen.max() < 0.02  # in contact, never through the tip sphere
+    chk = impedance_check(r, sc.plant, w, 5.0)
+    finals = []
+    for t_rest in (2.49, 4.99):
+        k = int(round(t_rest / 1e-3))
+        assert np.max(np.abs(r.dq[k])) < 1e-5  # at rest
+        Ke = r.K[k] @ r.e[k]
+        np.testing.assert_allclose(r.tau_contact[k], Ke, rtol=1e-4, atol=1e-6)
+        g = tip_jacobian(sc.plant, r.q[k]).T @ w.normal
+        np.testing.assert_allclose(g * f[k], r.tau_contact[k], rtol=1e-9, atol=1e-9)
+        assert f[k] <= np.linalg.eigvalsh(r.K[k]).max() * np.linalg.norm(r.e[k]) / \
+            np.linalg.norm(g) * (1 + 1e-4)  # K = 30 I, 60 I: equality, to the rtol above
+        np.testing.assert_allclose(chk["deflection"][k], chk["depth_desired"][k] + 0.02 - pen[k],
+                                   atol=1e-9)
+        finals.append(f[k])
+    assert finals[1] > 1.5 * finals[0]  # K doubled while in contact: the force follows
+
+
+def test_push_on_a_link_follows_the_target_impedance():
+    """adapt = false with rho_hat = rho: the closed loop is (31) with tau_e = J_p^T F, up to
+    the zero-order hold: its residual stays within two per-step torque changes (the held
+    torque differs from the continuous law by at most one change over a period, and e'' is a
+    central difference across two periods)."""
+    from tvic.mujoco.figures import push_residual
+    from tvic.mujoco.scenario import run_scenario
+    from tvic.scenario import load_scenario
+
+    sc = load_scenario(EXAMPLES / "contact_push.toml")
+    r = run_scenario(sc)["mrac"]
+    assert r.ok
+    k = int(round(2.0 / 1e-3))
+    q = r.q[k]
+    p = sc.plant
+    s1, c1, s12, c12 = np.sin(q[0]), np.cos(q[0]), np.sin(q.sum()), np.cos(q.sum())
+    Jp = np.array([[-p.L1 * s1 - 0.3 * s12, -0.3 * s12], [p.L1 * c1 + 0.3 * c12, 0.3 * c12]])
+    np.testing.assert_allclose(r.tau_push[k], Jp.T @ np.array([0.0, -20.0]), rtol=1e-9)
+    res = push_residual(r, p, 5.0)
+    dtau = np.abs(np.diff(r.tau_a, axis=0))
+    for a, b in ((0.0, 0.99), (1.01, 2.49), (2.51, 3.99), (4.01, 5.5)):
+        m = (r.t >= a) & (r.t <= b)
+        bound = 2 * dtau[m[:-1]].max() + 1e-9
+        assert np.abs(res[m]).max() <= bound, (a, b)
+
+
+def test_paper_task_with_a_wall_appearing_runs_and_stays_finite():
+    from tvic.mujoco.scenario import run_scenario
+    from tvic.scenario import load_scenario
+
+    sc = load_scenario(EXAMPLES / "contact_obstacle.toml", overrides=["simulation.horizon=2.0"])
+    r = run_scenario(sc)["mrac"]
+    assert r.ok
+    before = r.t < 1.0
+    assert np.all(r.f_contact[before] == 0)  # the wall is not there yet (it acts on t > 1 s)
+    assert r.f_contact[~before].max() > 0 and np.all(np.isfinite(r.f_contact))
+    # the wall appears around the tip (it is 4.7 cm past the face at 1 s) and pushes it out:
+    # the tip sphere's centre is one radius in front of the face plus the penetration
+    x, pen = r.x_tip[:, 0], r.penetration[:, 0]
+    assert np.all(x[~before] <= 0.95 - 0.02 + pen[~before] + 1e-9)
+    assert pen[r.t > 1.5].max() < 0.02
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(-10, 10), st.floats(-10, 10))
+def test_wall_refuses_bad_solref(a, b):
+    assume(not ((a > 0 and b > 0) or (a < 0 and b <= 0)))
+    with pytest.raises(ValidationError, match="solref"):
+        Wall(point=[1, 0], normal=[-1, 0], solref=(a, b))
+
+
+def test_wall_and_push_refuse_bad_geometry():
+    with pytest.raises(ValidationError, match="normal"):
+        Wall(point=[1, 0], normal=[0, 0])
+    with pytest.raises(ValidationError, match="t_off"):
+        Push(body="link2", force=[0, 1], t_on=2.0, t_off=1.0)
+    with pytest.raises(ValidationError, match="push.body"):
+        simulate_mujoco(MujocoPlant.planar2r(), MRAC.paper(Planar2R.paper()), paper_scenario().task,
+                        horizon=0.01, pushes=[Push(body="nope", force=[0, 1])])
+
+
+def test_missing_mujoco_gives_a_typed_error_naming_the_extra(monkeypatch):
+    monkeypatch.setitem(sys.modules, "mujoco", None)
+    with pytest.raises(MissingDependencyError, match=r"tvic\[mujoco\]"):
+        require_mujoco()
+    with pytest.raises(ImportError, match=r"tvic\[mujoco\]"):
+        MujocoPlant.planar2r()
+
+
+def _short_run():
+    P, sc = Planar2R.paper(), paper_scenario()
+    return P, simulate_mujoco(MujocoPlant.planar2r(), MRAC.paper(P), sc.task, sc.load,
+                              horizon=0.2)
+
+
+def test_pictures_fall_back_to_matplotlib_without_gl(monkeypatch, tmp_path):
+    from PIL import Image
+
+    import tvic.render as R
+
+    P, r = _short_run()
+    plant = MujocoPlant.planar2r()
+
+    def no_gl(*a, **k):
+        raise RuntimeError("no OpenGL context (forced by the test)")
+
+    monkeypatch.setattr(mujoco, "Renderer", no_gl)
+    monkeypatch.setattr(R, "_GL", {})
+    assert R.gl_available() is False and "forced" in R._GL["why"]
+    out = R.filmstrip(r, P, tmp_path / "s.png", frames=3, backend="mujoco", plant=plant)
+    assert out["backend"] == "matplotlib" and out["frames"] == 3
+    img = Image.open(out["path"])
+    assert img.size == (3 * 320, 240)
+    a = R.animation(r, P, tmp_path / "a.gif", frames=4, plant=plant)
+    assert a["backend"] == "matplotlib" and Image.open(a["path"]).n_frames == 4
+    monkeypatch.setenv("TVIC_NO_GL", "1")
+    monkeypatch.setattr(R, "_GL", {"ok": True})
+    assert R.pick_backend("auto", plant) == "matplotlib"
+
+
+def test_matplotlib_drawing_uses_the_forward_kinematics():
+    from tvic.render import link_points
+
+    P = Planar2R.paper()
+    q = np.array([0.3, -1.1])
+    pts = link_points(P, q)
+    np.testing.assert_allclose(pts[1], [0.5 * np.cos(0.3), 0.5 * np.sin(0.3)])
+    np.testing.assert_allclose(pts[2], pts[1] + 0.6 * np.array([np.cos(-0.8), np.sin(-0.8)]))
+
+
+def test_scenario_file_checks_the_plant_and_contact_tables():
+    from tvic.scenario import load_scenario
+
+    with pytest.raises(ConfigError, match="plant.engine"):
+        load_scenario(EXAMPLES / "contact_wall.toml", overrides=['plant.engine="tvic"'])
+    with pytest.raises(ConfigError, match="simulation.control"):
+        load_scenario(EXAMPLES / "contact_wall.toml", overrides=['simulation.control="continuous"'])
+    with pytest.raises(ConfigError, match=r"contact\[0\].force"):
+        load_scenario(EXAMPLES / "contact_push.toml", overrides=["contact=[{type='push', "
+                                                                  "point=[0, 0], body='link2', t_off=1.0}]"])
+
+
+def test_tvic_simulate_refuses_a_mujoco_scenario():
+    from tvic.scenario import load_scenario
+
+    sc = load_scenario(EXAMPLES / "contact_wall.toml")
+    with pytest.raises(ValidationError, match="plant.engine"):
+        sc.run()
+
+
+def test_cli_mujoco_writes_signals_pictures_and_report(tmp_path):
+    from typer.testing import CliRunner
+
+    from tvic.cli import app
+
+    res = CliRunner().invoke(app, ["mujoco", str(EXAMPLES / "contact_push.toml"), "--out",
+                                   str(tmp_path), "--backend", "matplotlib", "--frames", "2",
+                                   "--gif-frames", "3"])
+    assert res.exit_code == 0, res.output
+    for f in ("mrac.npz", "mrac.json", "filmstrip_mrac.png", "motion_mrac.gif", "report.md",
+              "mujoco.json"):
+        assert (tmp_path / f).is_file(), f
+    assert "filmstrip_mrac.png" in (tmp_path / "report.md").read_text()
+
+
+def test_control_stepper_takes_lists_refuses_nan_and_leaves_inputs_alone():
+    from tvic.simulation import ControlStepper
+
+    P, sc = Planar2R.paper(), paper_scenario()
+    a = ControlStepper(MRAC.paper(P), sc.task, 1e-3)
+    b = ControlStepper(MRAC.paper(P), sc.task, 1e-3)
+    q = np.array([0.7, -0.6])
+    for k in range(3):
+        np.testing.assert_array_equal(a.tick(k * 1e-3, q, np.zeros(2)),
+                                      b.tick(k * 1e-3, q.tolist(), [0, 0]))
+    with pytest.raises(ValidationError, match="q"):
+        a.tick(0.003, np.array([np.nan, 0.0]), np.zeros(2))
+    acc = np.array([1.0, 2.0])
+    a.tick(0.004, q, np.zeros(2), acc)
+    a.tick(0.005, q, np.zeros(2))
+    np.testing.assert_array_equal(acc, [1.0, 2.0])
