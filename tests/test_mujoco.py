@@ -287,3 +287,41 @@ def test_control_stepper_takes_lists_refuses_nan_and_leaves_inputs_alone():
     a.tick(0.004, q, np.zeros(2), acc)
     a.tick(0.005, q, np.zeros(2))
     np.testing.assert_array_equal(acc, [1.0, 2.0])
+
+
+def test_panda_urdf_compiled_by_mujoco_matches_pinocchio(rng):
+    """The Panda's URDF (fingers fixed, as tvic locks them) compiled by MuJoCo against
+    Pinocchio's own CRBA and RNEA on the same file."""
+    import pinocchio as pin
+
+    from tvic import load_robot
+
+    panda = load_robot("panda")
+    plant = MujocoPlant.from_urdf(panda.source, panda)
+    pm = panda.pinocchio_model
+    pm = pm() if callable(pm) else pm
+    data = pm.createData()
+    assert plant.integrator == "RK4" and plant.n_dof == 7
+    for _ in range(5):
+        q, dq = rng.uniform(-1.5, 1.5, 7), rng.uniform(-2, 2, 7)
+        M = pin.crba(pm, data, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        np.testing.assert_allclose(plant.mass_matrix(q), M, rtol=0, atol=1e-12)
+        Cdq, N = plant.bias(q, dq)
+        g = pin.rnea(pm, data, q, np.zeros(7), np.zeros(7))
+        np.testing.assert_allclose(N, g, rtol=0, atol=1e-11)
+        np.testing.assert_allclose(Cdq, pin.rnea(pm, data, q, dq, np.zeros(7)) - g, rtol=0,
+                                   atol=1e-11)
+
+
+def test_an_unstable_loop_stops_as_diverged_with_finite_logs():
+    """The paper's gains sampled at 50 Hz destabilise the 2R: the run stops at the step
+    MuJoCo's acceleration blows up (MuJoCo would reset the state silently), keeping the
+    finite part."""
+    P, sc = Planar2R.paper(), paper_scenario()
+    r = simulate_mujoco(MujocoPlant.planar2r(), MRAC.paper(P), sc.task, sc.load, horizon=5.0,
+                        control_period=0.02)
+    assert r.status == "diverged" and "step" in r.message
+    assert r.t[-1] < 5.0
+    for name in ("q", "dq", "tau_a", "tau_cmd"):
+        assert np.all(np.isfinite(r.signals[name])), name

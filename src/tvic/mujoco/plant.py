@@ -121,7 +121,7 @@ class MujocoPlant:
             for tag in ("visual", "collision"):
                 for el in link.findall(tag):
                     link.remove(el)
-        locked = set(root.findall("joint")) and set()
+        locked = set()
         keep = set(model.joint_names)
         for j in root.findall("joint"):
             if j.get("type") in ("revolute", "continuous", "prismatic") and j.get("name") not in keep:
@@ -137,7 +137,8 @@ class MujocoPlant:
             raise ValidationError("urdf", "a URDF MuJoCo compiles", str(exc)) from None
         m.opt.timestep = V.scalar("timestep", timestep, positive=True)
         m.opt.integrator = getattr(mj.mjtIntegrator, "mjINT_" + _integrator(integrator).upper())
-        m.opt.gravity[:] = model.gravity_vector()
+        g = getattr(model, "gravity_vector", np.zeros(3))
+        m.opt.gravity[:] = g() if callable(g) else g
         m.dof_damping[:] = 0.0
         m.dof_armature[:] = 0.0
         m.dof_frictionloss[:] = 0.0
@@ -147,8 +148,6 @@ class MujocoPlant:
         if names != list(model.joint_names):
             raise ValidationError("model", f"joints {names} in MuJoCo's order",
                                   list(model.joint_names))
-        xml_path = "/dev/null"
-        del xml_path
         plant = cls.__new__(cls)
         plant.xml, plant.model, plant.walls, plant.tip, plant.tip_geom = text, model, (), None, None
         plant.source = f"URDF {urdf if len(str(urdf)) < 200 else '(text)'} compiled by MuJoCo"
@@ -313,6 +312,7 @@ def simulate_mujoco(plant: MujocoPlant, controller, task, load=None, *, horizon:
     status, message, kept = "ok", "", n_rows
     bound_q = 1e3
     wall_on = [w.t_on == 0 for w in walls]
+    warn, bad = d.warning, int(mj.mjtWarning.mjWARN_BADQACC)
     try:
         for k in range(n_steps + 1):
             t = k * h
@@ -369,11 +369,15 @@ def simulate_mujoco(plant: MujocoPlant, controller, task, load=None, *, horizon:
             if k == n_steps:
                 break
             mj.mj_step(m, d)
-            if not (math.isfinite(sum(d.qpos.tolist())) and math.isfinite(sum(d.qvel.tolist()))
-                    and max(abs(d.qpos).max(), 0.0) <= bound_q):
+            # MuJoCo resets the state when its acceleration is not finite: its warning
+            # counter, not the (reset) state, tells
+            if (warn[bad].number > 0 or
+                    not (math.isfinite(sum(d.qpos.tolist()))
+                         and math.isfinite(sum(d.qvel.tolist()))
+                         and max(abs(d.qpos).max(), 0.0) <= bound_q)):
                 status = "diverged"
-                message = (f"diverged at step {k + 1} (t = {(k + 1) * h:.6g} s): MuJoCo's state "
-                           "is not finite or |q| > 1e3 rad")
+                message = (f"diverged at step {k + 1} (t = {(k + 1) * h:.6g} s): MuJoCo's "
+                           "acceleration or state is not finite, or |q| > 1e3 rad")
                 kept = k // log_every + 1
                 break
     except KeyboardInterrupt:
