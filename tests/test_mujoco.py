@@ -314,10 +314,11 @@ def test_panda_urdf_compiled_by_mujoco_matches_pinocchio(rng):
                                    atol=1e-11)
 
 
-def test_an_unstable_loop_stops_as_diverged_with_finite_logs():
+def test_an_unstable_loop_stops_as_diverged_with_finite_logs(tmp_path, monkeypatch):
     """The paper's gains sampled at 50 Hz destabilise the 2R: the run stops at the step
     MuJoCo's acceleration blows up (MuJoCo would reset the state silently), keeping the
-    finite part."""
+    finite part, and MuJoCo's warnings do not land in a MUJOCO_LOG.TXT of the folder."""
+    monkeypatch.chdir(tmp_path)
     P, sc = Planar2R.paper(), paper_scenario()
     r = simulate_mujoco(MujocoPlant.planar2r(), MRAC.paper(P), sc.task, sc.load, horizon=5.0,
                         control_period=0.02)
@@ -325,3 +326,4 @@ def test_an_unstable_loop_stops_as_diverged_with_finite_logs():
     assert r.t[-1] < 5.0
     for name in ("q", "dq", "tau_a", "tau_cmd"):
         assert np.all(np.isfinite(r.signals[name])), name
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()

@@ -313,6 +313,11 @@ def simulate_mujoco(plant: MujocoPlant, controller, task, load=None, *, horizon:
     bound_q = 1e3
     wall_on = [w.t_on == 0 for w in walls]
     warn, bad = d.warning, int(mj.mjtWarning.mjWARN_BADQACC)
+    # MuJoCo's warnings go to the result's message instead of MUJOCO_LOG.TXT in the
+    # current folder (the hook is MuJoCo's global one; restored after the run)
+    mj_warnings: list = []
+    prev_hook = mj.get_mju_user_warning()
+    mj.set_mju_user_warning(lambda msg: mj_warnings.append(str(msg).strip()))
     try:
         for k in range(n_steps + 1):
             t = k * h
@@ -383,6 +388,10 @@ def simulate_mujoco(plant: MujocoPlant, controller, task, load=None, *, horizon:
     except KeyboardInterrupt:
         status, message = "interrupted", "interrupted; the computed part is kept"
         kept = max(1, k // log_every)
+    finally:
+        mj.set_mju_user_warning(prev_hook)
+    if mj_warnings and status == "diverged":
+        message += f" (MuJoCo: {mj_warnings[0]})"
     sig = {k_: v[:kept] for k_, v in L.items()}
     sig["e"] = sig["q"] - sig["q_d"]
     sig["de"] = sig["dq"] - sig["dq_d"]
@@ -406,5 +415,6 @@ def simulate_mujoco(plant: MujocoPlant, controller, task, load=None, *, horizon:
         "pushes": [{"body": p_.body, "force": p_.force.tolist(), "point": p_.point.tolist(),
                     "t_on": p_.t_on, "t_off": p_.t_off} for p_ in pushes],
         "chain_counters": stepper.counters,
+        "mujoco_warnings": mj_warnings[:20],
     }
     return SimulationResult(sig, status, message, meta)
