@@ -153,10 +153,18 @@ def _mj_images(result, plant, idx, size=(320, 240)):
             mujoco.mj_forward(m, d)
             cam = "top" if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, "top") >= 0 else -1
             r.update_scene(d, camera=cam)
-            imgs.append(r.render().copy())
+            imgs.append(_caption(r.render().copy(), f"t = {t[k]:.2f} s"))
     finally:
         r.close()
     return imgs
+
+
+def _caption(img, text):
+    from PIL import Image, ImageDraw
+
+    im = Image.fromarray(img)
+    ImageDraw.Draw(im).text((6, 4), text, fill=(0, 0, 0))
+    return np.asarray(im)
 
 
 def _mpl_images(result, model, idx, walls, size=(320, 240)):

@@ -78,6 +78,19 @@ def mujoco_cmd(
                           f"{1e3 * info['penetration_peak']:.4g} mm, final force "
                           f"{info['f_final']:.4g} N against {info['f_static_final']:.4g} N "
                           "predicted by K e at rest.", ""]
+            if pushes and not plant.walls:
+                from ..mujoco.figures import push_figure, push_residual
+
+                gamma = float(getattr(sc.controllers[label], "gamma", None) or 0.04)
+                fig = push_figure(r, sc.plant, gamma, d / f"push_{label}.png",
+                                  title=f"{sc.name}: {label}")
+                res = push_residual(r, sc.plant, gamma)
+                info["push_residual_max"] = float(np.abs(res).max())
+                con.print(f"  push: largest |M e'' + D e' + K e - J_p^T F| = "
+                          f"{info['push_residual_max']:.3g} Nm (at the switches of the push "
+                          "and of K(t), where e'' jumps and the central difference straddles "
+                          "the jump)")
+                lines += [f"![push]({fig.name})", ""]
             fs = filmstrip(r, sc.plant, d / f"filmstrip_{label}.png", frames=frames,
                            backend=backend, plant=plant)
             lines += [f"![filmstrip]({Path(fs['path']).name}) ({fs['backend']})", ""]

@@ -68,3 +68,37 @@ def push_residual(result, model, gamma: float) -> np.ndarray:
         D = gamma * np.eye(q.shape[1]) + K[k] @ M / gamma
         out[k] = M @ dde[k] + D @ de[k] + K[k] @ e[k] - s["tau_push"][k]
     return out
+
+
+def push_figure(result, model, gamma: float, path, title: str = "") -> Path:
+    """Two panels: the pushes' joint torque against ``K e`` and ``M e'' + D e' + K e``
+    (the target impedance (31)), and K(t)."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    s = result.signals
+    t = s["t"]
+    res = push_residual(result, model, gamma)
+    dyn = res + s["tau_push"]
+    Ke = np.einsum("kij,kj->ki", s["K"], s["e"])
+    fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    for j in range(s["q"].shape[1]):
+        ax[0].plot(t, s["tau_push"][:, j], lw=2, label=f"J_p^T F (MuJoCo), joint {j + 1}")
+        ax[0].plot(t, dyn[:, j], "--", label=f"M e'' + D e' + K e, joint {j + 1}")
+        ax[0].plot(t, Ke[:, j], ":", label=f"K e, joint {j + 1}")
+    ax[0].set_ylabel("joint torque [Nm]")
+    ax[0].legend(fontsize=6, ncol=2)
+    ax[1].plot(t, s["K"][:, 0, 0], label="K11")
+    ax[1].plot(t, s["K"][:, 1, 1], label="K22")
+    ax[1].set_ylabel("K [Nm/rad]")
+    ax[1].set_xlabel("t [s]")
+    ax[1].legend(fontsize=7)
+    fig.suptitle(title or "push: MuJoCo against the target impedance (31)", fontsize=10)
+    fig.tight_layout()
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(p, dpi=90)
+    plt.close(fig)
+    return p
