@@ -327,3 +327,26 @@ def test_an_unstable_loop_stops_as_diverged_with_finite_logs(tmp_path, monkeypat
     for name in ("q", "dq", "tau_a", "tau_cmd"):
         assert np.all(np.isfinite(r.signals[name])), name
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
+
+
+def test_cli_mujoco_compare_reports_the_distance_to_tvic_rk4(tmp_path):
+    """Free space, no breakpoint of the load within 0.5 s: the two plants under the same
+    sampled control coincide to rounding (see the cross-check test for the full 20 s)."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from tvic.cli import app
+
+    f = tmp_path / "paper_mujoco.toml"
+    f.write_text('[robot]\nname = "planar2r"\n[[controllers]]\ntype = "mrac"\n'
+                 '[trajectory]\nshape = "paper"\n[stiffness]\nshape = "paper"\n'
+                 '[load]\nshape = "paper"\n[simulation]\nhorizon = 0.5\ncontrol = "sampled"\n'
+                 '[plant]\nengine = "mujoco"\n')
+    res = CliRunner().invoke(app, ["mujoco", str(f), "--out", str(tmp_path / "out"),
+                                   "--compare", "--backend", "matplotlib", "--frames", "2",
+                                   "--gif-frames", "0"])
+    assert res.exit_code == 0, res.output
+    info = json.loads((tmp_path / "out" / "mujoco.json").read_text())
+    assert info["integrator"] == "RK4" and info["timestep"] == 1e-3
+    assert max(info["runs"]["mrac"]["rmse_vs_tvic_rk4"]) < 1e-12

@@ -15,7 +15,7 @@ from . import app
 def mujoco_cmd(
     scenario: Path = typer.Argument(..., help="Scenario file with [plant] engine = 'mujoco'."),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output folder (default "
-                                       "results/mujoco/<scenario name>)."),
+                                       "results/mujoco/NAME, NAME the scenario's name)."),
     compare: bool = typer.Option(False, "--compare", help="Also run tvic's own RK4 plant "
                                  "with the same sampled control and print the RMSE between "
                                  "the two (free space only)."),
