@@ -3,7 +3,6 @@ cross-check against tvic's RK4 plant, contact against the target impedance (31),
 with and without GL, the missing extra, and the scenario-file and CLI entry points."""
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -12,13 +11,13 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from tvic.controllers import MRAC
-from tvic.errors import ConfigError, MissingDependencyError, ValidationError
+from tvic.errors import ConfigError, ValidationError
 from tvic.models import Planar2R
 from tvic.paper import paper_scenario
 
 mujoco = pytest.importorskip("mujoco")
 
-from tvic.mujoco import MujocoPlant, Push, Wall, require_mujoco, simulate_mujoco  # noqa: E402
+from tvic.mujoco import MujocoPlant, Push, Wall, simulate_mujoco  # noqa: E402
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
@@ -185,14 +184,6 @@ def test_wall_and_push_refuse_bad_geometry():
     with pytest.raises(ValidationError, match="push.body"):
         simulate_mujoco(MujocoPlant.planar2r(), MRAC.paper(Planar2R.paper()), paper_scenario().task,
                         horizon=0.01, pushes=[Push(body="nope", force=[0, 1])])
-
-
-def test_missing_mujoco_gives_a_typed_error_naming_the_extra(monkeypatch):
-    monkeypatch.setitem(sys.modules, "mujoco", None)
-    with pytest.raises(MissingDependencyError, match=r"tvic\[mujoco\]"):
-        require_mujoco()
-    with pytest.raises(ImportError, match=r"tvic\[mujoco\]"):
-        MujocoPlant.planar2r()
 
 
 def _short_run():

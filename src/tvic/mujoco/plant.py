@@ -30,7 +30,7 @@ import numpy as np
 from .. import _validate as V
 from ..errors import NumericalError, ValidationError
 from ._import import require_mujoco
-from .mjcf import Push, Wall, planar2r_mjcf
+from .mjcf import Push, planar2r_mjcf
 
 __all__ = ["MujocoPlant", "simulate_mujoco", "INTEGRATORS", "CONTACT_FIELDS"]
 
