@@ -341,3 +341,24 @@ def test_cli_mujoco_compare_reports_the_distance_to_tvic_rk4(tmp_path):
     info = json.loads((tmp_path / "out" / "mujoco.json").read_text())
     assert info["integrator"] == "RK4" and info["timestep"] == 1e-3
     assert max(info["runs"]["mrac"]["rmse_vs_tvic_rk4"]) < 1e-12
+
+
+def test_chain_and_log_every_on_the_mujoco_plant_match_tvic_sampled():
+    """The sensing and actuation chain runs in the stepper (the engine's compiled tick): the
+    MuJoCo run with a delay, a rate limit and saturation at a 2 ms period equals tvic's
+    sampled run with the same chain (no load breakpoint within 0.3 s); log_every keeps
+    every k-th sample of the grid."""
+    from tvic.simulation import Chain, simulate
+    from tvic.simulation.chain import Delay, RateLimit, Saturation
+
+    P, sc = Planar2R.paper(), paper_scenario()
+    chain = (Delay(1), RateLimit(500.0), Saturation(60.0))
+    r = simulate_mujoco(MujocoPlant.planar2r(), MRAC.paper(P), sc.task, sc.load, horizon=0.3,
+                        control_period=2e-3, chain=Chain(chain), log_every=3)
+    s = simulate(P, MRAC.paper(P), sc.task, sc.load, horizon=0.3, control="sampled",
+                 control_period=2e-3, chain=Chain(chain))
+    assert r.ok and r.meta["control_period"] == 2e-3
+    np.testing.assert_allclose(r.t, np.arange(0, 301, 3) * 1e-3, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(r.q, s.q[::3], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(r.tau_a, s.tau_a[::3], rtol=0, atol=1e-9)
+    assert r.meta["chain_counters"]["delay"]["count"] == s.chain["delay"]["count"]
