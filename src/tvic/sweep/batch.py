@@ -1,0 +1,190 @@
+r"""Batched runs of a sweep: threads over scenarios through the one compiled engine.
+
+The compiled loop releases the GIL (docs/engine.md), so runs in several threads proceed in
+parallel; each thread builds its run (the scenario loader, then :func:`tvic.simulation.
+simulate`, the public path), runs it, and reduces its log to the metrics in a compiled pass
+(:mod:`tvic.sweep.metrics`) before the next. Only the metrics leave the thread, plus the
+signals of the runs marked ``keep``.
+
+:func:`run_batch` runs a list of :class:`~tvic.sweep.spec.RunSpec` and returns their
+:class:`RunRecord`; it is the unit of work of every backend (the thread pool of
+:func:`tvic.sweep.run_sweep`, a Dask task).
+"""
+from __future__ import annotations
+
+import copy
+import os
+import queue
+import socket
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..metrics import jsonable
+from .metrics import window_metrics_all
+
+__all__ = ["RunRecord", "run_one", "run_batch"]
+
+
+@dataclass
+class RunRecord:
+    """The outcome of one run: what the ledger stores.
+
+    Attributes
+    ----------
+    index, key, point, draw, controller, params
+        As in :class:`~tvic.sweep.spec.RunSpec`.
+    seed : int
+        The scenario's seed.
+    status : str
+        ``"ok"``, ``"diverged"``, ``"failed"``, ``"interrupted"`` or ``"error"`` (the build
+        raised: ``message`` says what).
+    message : str
+    metrics : dict
+        ``{window: metric dict}`` (:func:`tvic.metrics.window_metrics`'s names and units).
+    final_rho_hat : list
+    wall : float
+        Seconds of the run (build, engine, metrics).
+    worker : str
+        Host and process that ran it.
+    signals : dict or None
+        Every logged signal, for runs marked ``keep``.
+    """
+
+    index: int
+    key: str
+    point: int
+    draw: int
+    controller: str
+    params: dict
+    seed: int = 0
+    status: str = "ok"
+    message: str = ""
+    metrics: dict = field(default_factory=dict)
+    final_rho_hat: list = field(default_factory=list)
+    wall: float = 0.0
+    worker: str = ""
+    signals: dict | None = None
+    n_steps: int = 0
+
+
+def _worker_name() -> str:
+    return f"{socket.gethostname()}:{os.getpid()}:{threading.current_thread().name}"
+
+
+def build(run, base_dir):
+    """The :class:`tvic.scenario.Scenario` of ``run`` (one controller)."""
+    from ..scenario import parse_scenario
+
+    return parse_scenario(copy.deepcopy(run.raw), base_dir=base_dir, default_name="sweep")
+
+
+def run_one(run, base_dir, stop: threading.Event | None = None) -> RunRecord:
+    """Build and run one :class:`~tvic.sweep.spec.RunSpec`, return its :class:`RunRecord`.
+
+    ``stop`` (set by the caller, e.g. on Ctrl-C) interrupts the run at its next chunk
+    (status ``"interrupted"``; such a record is not written to a ledger).
+    """
+    from ..simulation import simulate
+
+    t0 = time.perf_counter()
+    rec = RunRecord(run.index, run.key, run.point, run.draw, run.controller, dict(run.params),
+                    worker=_worker_name())
+    try:
+        sc = build(run, base_dir)
+        rec.seed = int(sc.seed)
+        ctrl = sc.controllers[run.controller]
+
+        def progress(k, n):
+            if stop is not None and stop.is_set():
+                raise KeyboardInterrupt
+
+        res = simulate(sc.plant, ctrl, sc.task, sc.load, q0=sc.q0, dq0=sc.dq0,
+                       rho0=sc.rho0.get(run.controller), plant_params=sc.plant_params,
+                       progress=progress, **{k: v for k, v in sc.sim.items() if v is not None})
+    except (ValueError, TypeError, ArithmeticError) as exc:
+        rec.status, rec.message = "error", f"{type(exc).__name__}: {exc}"
+        rec.wall = time.perf_counter() - t0
+        return rec
+    rec.status, rec.message = res.status, res.message
+    rec.n_steps = int(res.meta.get("n_steps", 0))
+    if res.signals["t"].size:
+        rec.metrics = window_metrics_all(res, sc.windows)
+        rec.final_rho_hat = jsonable(res.signals["rho_hat"][-1]) \
+            if res.signals["rho_hat"].size else []
+    if run.keep:
+        rec.signals = {k: np.array(v) for k, v in res.signals.items()}
+    rec.wall = time.perf_counter() - t0
+    return rec
+
+
+def run_batch(runs, base_dir, threads: int = 1, stop: threading.Event | None = None,
+              on_record=None) -> list:
+    """Run ``runs`` on ``threads`` threads; ``on_record(record)`` is called in the calling
+    thread as each run finishes (the ledger's commit). Returns the records in run order.
+
+    A KeyboardInterrupt in the calling thread sets ``stop`` (the running runs stop at their
+    next chunk), waits for the threads and re-raises; the records passed to ``on_record``
+    before it are complete.
+    """
+    runs = list(runs)
+    base_dir = Path(base_dir)
+    stop = stop if stop is not None else threading.Event()
+    threads = max(1, min(int(threads), len(runs) or 1))
+    if threads == 1 and on_record is None:
+        out = []
+        for r in runs:
+            if stop.is_set():
+                break
+            out.append(run_one(r, base_dir, stop))
+        return out
+    todo: queue.Queue = queue.Queue()
+    for r in runs:
+        todo.put(r)
+    done: queue.Queue = queue.Queue()
+
+    def work():
+        while not stop.is_set():
+            try:
+                r = todo.get_nowait()
+            except queue.Empty:
+                return
+            try:
+                done.put(run_one(r, base_dir, stop))
+            except BaseException as exc:  # noqa: BLE001 - handed to the caller
+                done.put(exc)
+
+    pool = [threading.Thread(target=work, name=f"sweep-{i}", daemon=True)
+            for i in range(threads)]
+    for t in pool:
+        t.start()
+    out = []
+    try:
+        while len(out) < len(runs):
+            try:
+                item = done.get(timeout=0.05)
+            except queue.Empty:
+                if not any(t.is_alive() for t in pool) and done.empty():
+                    break
+                continue
+            if isinstance(item, BaseException):
+                raise item
+            out.append(item)
+            if on_record is not None:
+                on_record(item)
+    except BaseException:
+        stop.set()
+        for t in pool:
+            t.join()
+        while not done.empty():  # runs that finished while stopping are still complete
+            item = done.get()
+            if isinstance(item, RunRecord) and on_record is not None:
+                out.append(item)
+                on_record(item)
+        raise
+    for t in pool:
+        t.join()
+    return sorted(out, key=lambda r: r.index)
