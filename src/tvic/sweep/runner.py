@@ -108,7 +108,7 @@ def run_sweep(spec, folder, *, backend: str = "threads", workers: int = 2,
             if led.write(rec):
                 state["written"] += 1
                 state["done"] += 1
-                state["steps"] += rec.n_steps + 1
+                state["steps"] += rec.n_steps
             if progress is not None:
                 progress(state["done"], spec.n_runs, rec)
 

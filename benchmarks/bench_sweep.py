@@ -1,0 +1,92 @@
+"""Speed of a sweep: batched compiled runs in threads (no GIL) against the same runs serially.
+
+Runs, over the same scenarios (a log grid of (gamma, Gamma) of the MRAC controller on the
+paper's 2R, 20 s each, 20,000 RK4 steps at 1 kHz, controller at every stage):
+
+1. serial: the runs one after the other in one thread, through the same public path
+   (:func:`tvic.sweep.run_one`: scenario loader, :func:`tvic.simulation.simulate`, the
+   metrics);
+2. the sweep: :func:`tvic.sweep.run_sweep` with ``--workers`` threads into a fresh SQLite
+   ledger (each run committed as it finishes), the command ``tvic sweep`` runs.
+
+Then the same for the Panda (examples/panda.toml, 7 DOF, its MRAC controller, 4 s): the
+ratio of the threaded sweep to the serial rate.
+
+A scenario-step is one RK4 step of one run. Both sides do the same work: the metrics of
+every run from every sample; only the ledger writes are extra on the sweep's side.
+
+Usage: python benchmarks/bench_sweep.py [--grid N] [--workers W] [--panda-runs P]
+Last line: scenario_steps_per_s=<N> ratio_vs_serial=<R>
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def make_spec(base: str, controller: str, axes: list, horizon: float | None = None):
+    from tvic.sweep import parse_sweep
+
+    raw = {"sweep": {"name": "bench", "base": base, "controllers": [controller], "batch": 8},
+           "vary": [{"key": k, "values": list(v)} for k, v in axes]}
+    if horizon is not None:
+        raw["set"] = {"simulation.horizon": horizon}
+    return parse_sweep(raw, base_dir=ROOT / "examples")
+
+
+def measure(spec, workers: int, label: str) -> tuple[float, float]:
+    from tvic.sweep import run_one, run_sweep
+
+    run_one(spec.runs[0], spec.base_dir)  # compile / load the loop before timing
+    t0 = time.perf_counter()
+    steps = 0
+    for r in spec.runs:
+        rec = run_one(r, spec.base_dir)
+        steps += rec.n_steps
+    serial = steps / (time.perf_counter() - t0)
+    d = Path(tempfile.mkdtemp(prefix="bench_sweep_"))
+    try:
+        t0 = time.perf_counter()
+        res = run_sweep(spec, d, workers=workers)
+        wall = time.perf_counter() - t0
+    finally:
+        shutil.rmtree(d, ignore_errors=True)
+    assert res.written == spec.n_runs, res
+    swept = res.scenario_steps / wall
+    print(f"{label}: {spec.n_runs} runs x {steps // spec.n_runs} steps; serial "
+          f"{serial:,.0f} scenario-steps/s, sweep ({workers} threads, ledger) {swept:,.0f} "
+          f"scenario-steps/s, ratio {swept / serial:.2f}")
+    return swept, swept / serial
+
+
+def main():
+    import numpy as np
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--grid", type=int, default=8, help="N x N (gamma, Gamma) points")
+    ap.add_argument("--workers", type=int, default=os.cpu_count() or 2)
+    ap.add_argument("--panda-runs", type=int, default=4, help="0 skips the Panda")
+    a = ap.parse_args()
+    print(f"cores: {os.cpu_count()}, load average {os.getloadavg()[0]:.2f} (the machine may be "
+          "shared)")
+    if a.panda_runs:
+        g = np.geomspace(1.0, 4.0, a.panda_runs)
+        measure(make_spec("panda.toml", "mrac", [("controllers.mrac.gamma", g.tolist())]),
+                a.workers, "panda")
+    gam = np.geomspace(0.01, 0.2, a.grid)
+    Gam = np.geomspace(10.0, 500.0, a.grid)
+    rate, ratio = measure(make_spec("paper.toml", "mrac",
+                                    [("controllers.mrac.gamma", gam.tolist()),
+                                     ("controllers.mrac.Gamma", Gam.tolist())]),
+                          a.workers, "paper 2R")
+    print(f"scenario_steps_per_s={rate:.0f} ratio_vs_serial={ratio:.2f}")
+
+
+if __name__ == "__main__":
+    main()
