@@ -67,7 +67,7 @@ def _reduce(rows, window):
 
 
 def gain_grid(spec, rows, *, window: str = "all", controller: str | None = None,
-              theorem1: bool = True) -> GainGrid:
+              theorem1: bool = True, cache: dict | None = None) -> GainGrid:
     """The :class:`GainGrid` of ``rows`` (:meth:`Ledger.rows`) on the first two axes of the
     grid sweep ``spec``; ``theorem1`` checks Theorem 1 per cell (MRAC)."""
     from ..errors import ValidationError
@@ -89,7 +89,7 @@ def gain_grid(spec, rows, *, window: str = "all", controller: str | None = None,
     out = {k: np.full(shape, np.nan) for k in ("rmse_e", "peak_e", "rmse_tau", "peak_tau",
                                                "kd_margin")}
     div, miss, th = np.zeros(shape, bool), np.zeros(shape, bool), np.ones(shape, bool)
-    certs = {}
+    certs = {} if cache is None else cache
     for (iy, ix), c in cells.items():
         got = [x for x in c["runs"] if x is not None]
         if len(got) < len(c["runs"]):

@@ -116,8 +116,9 @@ def write_report(spec, led, folder, *, run_info: dict | None = None) -> Path:
                      f"{run_info.get('seconds', 0):.1f} s wall time")
     analysis = {"status": st, "claims": [], "recommendation": None}
     figs = []
+    certs: dict = {}   # Theorem 1 certificates, shared by the maps and the recommendation
     if spec.design == "grid" and len(spec.axes) >= 2:
-        g = gain_grid(spec, rows)
+        g = gain_grid(spec, rows, cache=certs)
         figs += _heatmaps(g, folder)
         lines += ["", "## Maps", "",
                   f"{int(g.diverged.sum())} of {g.diverged.size} cells diverged or failed; "
@@ -140,8 +141,11 @@ def write_report(spec, led, folder, *, run_info: dict | None = None) -> Path:
     rec = None
     tu = spec.tuning
     if "torque_limit" in tu and any(p.ok for p in points):
+        from .analysis import theorem1_check
+
         rec = recommend(spec, points, torque_limit=tu["torque_limit"],
-                        margin=tu.get("margin", 0.0))
+                        margin=tu.get("margin", 0.0),
+                        certify=lambda p: theorem1_check(p.spec_run, spec.base_dir, certs))
     if any(p.ok for p in points):
         figs.append(_pareto_fig(points, fr_t, "rmse_tau", "Nm", folder, rec))
         figs.append(_pareto_fig(points, fr_p, "peak_tau", "Nm", folder, rec))
