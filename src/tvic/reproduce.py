@@ -12,7 +12,9 @@ that ``tvic plot`` and ``StudyResult.load`` read it:
 - ``as_written``, ``opposite_sign``: the MRAC and comparison controllers with ``load.sign``
   = +1 and -1 (the two readings of the load sign, SPEC section 4);
 - ``sweep_Gamma``, ``sweep_gamma``: MRAC with Gamma = g I (:data:`GAMMA_SWEEP`) and with
-  gamma (:data:`SMALL_GAMMA_SWEEP`), as written (signals logged every 10th sample);
+  gamma (:data:`SMALL_GAMMA_SWEEP`), as written (signals logged every 10th sample), run as
+  sweeps (:func:`gain_sweep_study`, :mod:`tvic.sweep`; the 30 x 30 map is
+  ``tvic sweep examples/paper_gains.toml``);
 - ``sensitivity_<variant>``: the unstated details read the other way (MRAC without the
   Lambda' term; the comparison controller's damping from the zero model).
 
@@ -111,13 +113,54 @@ def run_studies(progress=None) -> dict:
             if name.startswith(("sweep", "sensitivity")) else ""
         try:
             sc = paper_study_scenario(variant, ctrls, log, what)
-            out[name] = sc.run(progress=lambda ev, label, i, n, name=name:
-                               tick(f"{name}: {label}") if ev == "done" else None)
+            if name in GAIN_SWEEPS:
+                out[name] = gain_sweep_study(sc, name, tick)
+            else:
+                out[name] = sc.run(progress=lambda ev, label, i, n, name=name:
+                                   tick(f"{name}: {label}") if ev == "done" else None)
         except KeyboardInterrupt:
             break  # between two studies: the finished ones are kept
         if out[name].interrupted:
             break  # the study kept its finished runs; the later studies are not run
     return out
+
+
+#: The gain sweeps: study folder -> (MRAC key, values, label prefix).
+GAIN_SWEEPS = {"sweep_Gamma": ("Gamma", GAMMA_SWEEP, "Gamma_"),
+               "sweep_gamma": ("gamma", SMALL_GAMMA_SWEEP, "gamma_")}
+
+
+def gain_sweep_study(sc, name: str, tick=lambda label: None, threads: int = 2):
+    """The study ``name`` of :data:`GAIN_SWEEPS` run as a sweep (:mod:`tvic.sweep`: the
+    paper's MRAC controller with one gain varied, runs in ``threads`` threads, signals kept),
+    returned as the :class:`tvic.study.StudyResult` of the study scenario ``sc`` (the same
+    controllers, labelled ``Gamma_<g>`` / ``gamma_<g>``)."""
+    from .simulation.result import SimulationResult
+    from .study import study_result
+    from .sweep import parse_sweep, run_batch
+
+    key, values, prefix = GAIN_SWEEPS[name]
+    raw = {"sweep": {"name": name, "base": PAPER_TOML.name, "controllers": ["mrac"]},
+           "set": {"load.sign": VARIANTS["as_written"], "log": copy.deepcopy(SWEEP_LOG)},
+           "vary": [{"key": f"controllers.mrac.{key}", "values": list(values)}],
+           "keep": {"every": 1}}
+    spec = parse_sweep(raw, base_dir=PAPER_TOML.parent)
+
+    def label(rec):
+        return f"{prefix}{rec.params[f'controllers.mrac.{key}']:g}"
+
+    recs = run_batch(spec.runs, spec.base_dir, threads=threads,
+                     on_record=lambda rec: tick(f"{name}: {label(rec)}"))
+    results, walls = {}, {}
+    for rec in recs:
+        if rec.status == "error":
+            raise ValueError(f"{name}: {label(rec)}: {rec.message}")
+        res = SimulationResult(rec.signals, rec.status, rec.message, rec.meta)
+        res.meta["label"] = res.meta["controller"] = label(rec)   # the study's label
+        results[label(rec)] = res
+        walls[label(rec)] = rec.wall
+    results = {lab: results[lab] for lab in sc.controllers if lab in results}
+    return study_result(sc, results, walls)
 
 
 def complete(studies: dict) -> bool:

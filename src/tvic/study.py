@@ -33,7 +33,7 @@ from . import metrics as M
 from .metrics import METRIC_UNITS, window_metrics
 from .simulation.result import DESCRIPTIONS, UNITS, SimulationResult
 
-__all__ = ["run_study", "StudyResult", "window_metrics", "METRIC_UNITS"]
+__all__ = ["run_study", "study_result", "StudyResult", "window_metrics", "METRIC_UNITS"]
 
 _FORMAT_VERSION = 1
 
@@ -121,11 +121,19 @@ def run_study(scenario, progress=None) -> "StudyResult":
                     not_run[label] = "interrupted before it finished (no partial result)"
     finally:
         np.random.set_state(rng_state)
+    return study_result(scenario, results, walls, not_run)
+
+
+def study_result(scenario, results: dict, walls: dict | None = None,
+                 not_run: dict | None = None) -> "StudyResult":
+    """The :class:`StudyResult` of ``scenario`` from runs made elsewhere (a sweep's threads):
+    ``results`` maps controller labels to :class:`SimulationResult`, ``walls`` to seconds."""
+    not_run = dict(not_run or {})
     metrics = _compute_metrics(scenario.name, results, scenario.windows, not_run)
     return StudyResult(name=scenario.name, description=scenario.description, results=results,
                        metrics=metrics, scenario=scenario.resolved,
                        log_signals=tuple(scenario.log_signals), log_every=scenario.log_every,
-                       wall_time=walls, not_run=not_run,
+                       wall_time=dict(walls or {}), not_run=not_run,
                        warnings=list(getattr(scenario, "warnings", ()) or ()))
 
 

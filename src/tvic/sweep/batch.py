@@ -52,6 +52,8 @@ class RunRecord:
         Host and process that ran it.
     signals : dict or None
         Every logged signal, for runs marked ``keep``.
+    meta : dict or None
+        The run's metadata (:attr:`tvic.simulation.SimulationResult.meta`), for kept runs.
     """
 
     index: int
@@ -69,6 +71,7 @@ class RunRecord:
     worker: str = ""
     signals: dict | None = None
     n_steps: int = 0
+    meta: dict | None = None
 
 
 def _worker_name() -> str:
@@ -117,6 +120,7 @@ def run_one(run, base_dir, stop: threading.Event | None = None) -> RunRecord:
             if res.signals["rho_hat"].size else []
     if run.keep:
         rec.signals = {k: np.array(v) for k, v in res.signals.items()}
+        rec.meta = copy.deepcopy(res.meta)
     rec.wall = time.perf_counter() - t0
     return rec
 

@@ -51,7 +51,7 @@ def _save_signals(folder: Path, rec):
     d = folder / "signals"
     d.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(d / f"{rec.index:06d}_{rec.key[:16]}.npz", **rec.signals)
-    rec.signals = None
+    rec.signals = rec.meta = None
 
 
 def run_sweep(spec, folder, *, backend: str = "threads", workers: int = 2,
