@@ -36,7 +36,7 @@ def make_spec(base: str, controller: str, axes: list, horizon: float | None = No
     raw = {"sweep": {"name": "bench", "base": base, "controllers": [controller], "batch": 8},
            "vary": [{"key": k, "values": list(v)} for k, v in axes]}
     if horizon is not None:
-        raw["set"] = {"simulation.horizon": horizon}
+        raw["set"] = {"simulation.horizon": horizon, "metrics.windows": []}
     return parse_sweep(raw, base_dir=ROOT / "examples")
 
 
