@@ -407,3 +407,17 @@ def test_examples_are_valid_sweeps():
     assert s.n_runs == 900 and s.keys == ["controllers.mrac.gamma", "controllers.mrac.Gamma"]
     m = load_sweep(EXAMPLES / "paper_montecarlo.toml")
     assert m.n_runs == 9 * 20 and m.draws == 20
+
+
+def test_panda_batched_runs_equal_single_runs():
+    raw = {"sweep": {"name": "p", "base": "panda.toml", "controllers": ["mrac"]},
+           "set": {"simulation.horizon": 0.02, "metrics.windows": []},
+           "vary": [{"key": "controllers.mrac.gamma", "values": [1.0, 2.0, 4.0]}]}
+    s = spec_of(raw)
+    recs = run_batch(s.runs, s.base_dir, threads=2)
+    for rec, run in zip(recs, s.runs):
+        sc, res = single(run, s.base_dir)
+        assert rec.status == res.status == "ok"
+        ref = window_metrics(res, 0.0, math.inf)
+        for k in ("rmse_e", "peak_e", "rmse_tau", "peak_tau"):
+            np.testing.assert_allclose(rec.metrics["all"][k], ref[k], rtol=1e-12, atol=1e-15)
