@@ -290,9 +290,15 @@ def test_stop_event_interrupts_running_runs_and_loses_no_finished_one(tmp_path):
 
 
 def test_export_csv_and_parquet(tmp_path):
-    s = spec_of(small(gammas=(0.04,), Gammas=(10.0, 80.0)))
+    s = spec_of(small(gammas=(0.04,), Gammas=(10.0, 80.0), keep={"runs": [1]}))
     run_sweep(s, tmp_path, workers=1)
     import csv
+
+    # the kept run's signals, and only its, are on disk; its metrics come from them
+    files = sorted((tmp_path / "signals").glob("*.npz"))
+    assert [f.name[:7] for f in files] == ["000001_"]
+    e = np.load(files[0])["e"]
+    assert e.shape == (301, 2)
 
     with Ledger(tmp_path) as led:
         rows = led.rows()
@@ -301,6 +307,8 @@ def test_export_csv_and_parquet(tmp_path):
             table = list(csv.DictReader(f))
         assert [float(r["late.rmse_e.1"]) for r in table] == [r["metrics"]["late"]["rmse_e"][1]
                                                              for r in rows]
+        np.testing.assert_allclose(rows[1]["metrics"]["all"]["rmse_e"],
+                                   np.sqrt(np.mean(e ** 2, axis=0)), rtol=1e-12)
         pq = pytest.importorskip("pyarrow.parquet")
         led.to_parquet(tmp_path / "m.parquet")
         t = pq.read_table(tmp_path / "m.parquet").to_pydict()
