@@ -22,6 +22,9 @@ def sweep(
                                        "results/sweeps/NAME]. Running again resumes there."),
     workers: int = typer.Option(2, "--workers", "-w", min=1, help="Threads (threads backend) "
                                 "or local worker processes (dask backend)."),
+    processes: int = typer.Option(1, "--processes", "-p", min=1, help="More than 1: a local "
+                                  "Dask cluster of that many worker processes (one thread "
+                                  "each)."),
     backend: str = typer.Option("threads", "--backend", help="'threads' (this process) or "
                                 "'dask' (a local cluster of --workers processes, or "
                                 "--scheduler)."),
@@ -44,6 +47,8 @@ def sweep(
 
     from ..sweep import Ledger, load_sweep, run_sweep
 
+    if processes > 1:
+        backend, workers = "dask", processes
     con, err = consoles(quiet)
     with user_errors(err):
         sp = load_sweep(spec, validate_runs=not status)
