@@ -52,16 +52,19 @@ def measure(spec, workers: int, label: str) -> tuple[float, float]:
     serial = steps / (time.perf_counter() - t0)
     d = Path(tempfile.mkdtemp(prefix="bench_sweep_"))
     try:
+        c0 = os.times()
         t0 = time.perf_counter()
         res = run_sweep(spec, d, workers=workers)
         wall = time.perf_counter() - t0
+        c1 = os.times()
     finally:
         shutil.rmtree(d, ignore_errors=True)
     assert res.written == spec.n_runs, res
     swept = res.scenario_steps / wall
     print(f"{label}: {spec.n_runs} runs x {steps // spec.n_runs} steps; serial "
           f"{serial:,.0f} scenario-steps/s, sweep ({workers} threads, ledger) {swept:,.0f} "
-          f"scenario-steps/s, ratio {swept / serial:.2f}")
+          f"scenario-steps/s, ratio {swept / serial:.2f}; the sweep's CPU time / wall time "
+          f"{(c1.user + c1.system - c0.user - c0.system) / wall:.2f} (the cores it got)")
     return swept, swept / serial
 
 
