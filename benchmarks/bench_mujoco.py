@@ -1,14 +1,16 @@
 """Speed of the MuJoCo plant: the paper scenario (20 s, 20,000 MuJoCo RK4 steps at 1 kHz,
 control at every step with a zero-order hold), side by side over the same horizon:
 
-1. the loop with tvic's compiled controller (``tvic.simulation.ControlStepper.tick``, the
-   engine's compiled ``tick``), MuJoCo ``mj_step`` in between;
-2. the same loop with the same law written in numpy in this file (MRAC (10)-(11), Theorem 2
-   gains (27) with the Lambda' term, forward Euler of rho_hat over the period: what
-   ``tick`` computes), checked against 1. (the largest joint difference is printed);
-3. the same loop with a controller returning zeros (what both loops pay outside the
-   controller: ``mj_step`` and the Python loop);
-4. for information, ``tvic.mujoco.simulate_mujoco`` (1. plus the full log of every signal).
+1. ``tvic.mujoco.simulate_mujoco``: the compiled loop (tvic.mujoco._loop: the engine's
+   compiled controller tick and MuJoCo's ``mj_step`` called from compiled code), every
+   signal logged (with an ``mj_forward`` per logged step for the tip site): the headline;
+2. a Python loop around ``mj_step`` with the same law written in numpy in this file (MRAC
+   (10)-(11), Theorem 2 gains (27) with the Lambda' term, forward Euler of rho_hat over the
+   period: what ``tick`` computes), checked against 1. (the largest joint difference is
+   printed): the reference of the ratio;
+3. the same Python loop with tvic's compiled controller (``ControlStepper.tick``);
+4. the same Python loop with a controller returning zeros (what a Python loop pays outside
+   the controller: ``mj_step`` through the bindings and the interpreter).
 
 The load (40) is the same Python function in 1. and 2. (held over each step at mid-step).
 
@@ -120,19 +122,18 @@ def main():
         r = simulate_mujoco(plant, MRAC.paper(P), sc.task, sc.load, horizon=a.horizon)
         ts = time.perf_counter() - t0
         best_c, best_p, best_s = min(best_c, tc), min(best_p, tp), min(best_s, ts)
-    diff = float(np.max(np.abs(Qc - Qp)))
-    print(f"compiled controller + mj_step: {n / best_c:12,.0f} steps/s ({best_c:.3f} s)")
-    print(f"python controller  + mj_step: {n / best_p:12,.0f} steps/s ({best_p:.3f} s)")
-    print(f"simulate_mujoco (full log)   : {n / best_s:12,.0f} steps/s ({best_s:.3f} s), "
-          f"status {r.status}")
-    print(f"the loop without a controller  : {n / best_z:12,.0f} steps/s ({best_z:.3f} s): "
-          "mj_step and the Python loop, paid by both")
-    print(f"controller alone: compiled {(best_c - best_z) / n * 1e6:.1f} us/tick, python "
-          f"{(best_p - best_z) / n * 1e6:.1f} us/tick, ratio "
-          f"{(best_p - best_z) / max(best_c - best_z, 1e-12):.1f}")
-    print(f"largest |q_compiled - q_python| over the run: {diff:.3e} rad")
-    print(f"steps_per_s={n / best_c:.0f} ratio_vs_python_controller={best_p / best_c:.2f}")
-
+    diff = float(np.max(np.abs(r.q - Qp)))
+    print(f"simulate_mujoco, compiled loop : {n / best_s:12,.0f} steps/s ({best_s:.3f} s), "
+          f"status {r.status}, loop {r.meta['loop']}, every signal logged")
+    print(f"python loop, numpy controller  : {n / best_p:12,.0f} steps/s ({best_p:.3f} s)")
+    print(f"python loop, compiled tick     : {n / best_c:12,.0f} steps/s ({best_c:.3f} s)")
+    print(f"python loop, zero controller   : {n / best_z:12,.0f} steps/s ({best_z:.3f} s): "
+          "mj_step and the Python loop")
+    print(f"controller alone in the python loop: compiled {(best_c - best_z) / n * 1e6:.1f} "
+          f"us/tick, numpy {(best_p - best_z) / n * 1e6:.1f} us/tick")
+    print(f"largest |q_simulate_mujoco - q_numpy_loop| over the run: {diff:.3e} rad "
+          f"(compiled tick loop: {float(np.max(np.abs(Qc - Qp))):.3e})")
+    print(f"steps_per_s={n / best_s:.0f} ratio_vs_python_controller={best_p / best_s:.2f}")
 
 if __name__ == "__main__":
     main()

@@ -362,3 +362,45 @@ def test_chain_and_log_every_on_the_mujoco_plant_match_tvic_sampled():
     np.testing.assert_allclose(r.q, s.q[::3], rtol=0, atol=1e-12)
     np.testing.assert_allclose(r.tau_a, s.tau_a[::3], rtol=0, atol=1e-9)
     assert r.meta["chain_counters"]["delay"]["count"] == s.chain["delay"]["count"]
+
+
+@pytest.mark.parametrize("which", ["mrac_chain", "model_based", "diverging"])
+def test_compiled_mujoco_loop_equals_the_python_loop(which):
+    """Without walls and pushes the loop runs compiled (controller ticks and mj_step in one
+    compiled loop, tvic.mujoco._loop); it is the same loop as the Python one, so every
+    logged signal agrees to rounding, for MRAC with a chain and log_every, for an
+    acceleration-feedback law (model-based, fed MuJoCo's qacc), and for a run that
+    diverges (same status, same stopping step, same kept rows)."""
+    from tvic.controllers import ModelBased
+    from tvic.simulation import Chain
+    from tvic.simulation.chain import Delay, GaussianNoise, RateLimit
+
+    P, sc = Planar2R.paper(), paper_scenario()
+    kw = dict(horizon=0.4, control_period=2e-3)
+    if which == "mrac_chain":
+        ctl = MRAC.paper(P)
+        kw.update(chain=Chain((GaussianNoise(1e-4, 1e-3, seed=3), Delay(1), RateLimit(800.0))),
+                  log_every=3)
+    elif which == "model_based":
+        ctl = ModelBased(P, P.parameters(), H=np.diag([0.5, 0.2]))
+        assert ctl.acc_feedback
+        from tvic.controllers import ImpedanceTask
+        from tvic.profiles import Constant
+        sc_task = ImpedanceTask(sc.task.trajectory, sc.task.stiffness,
+                                Constant(np.diag([3.0, 3.0])))
+        kw.update(horizon=0.3)
+    else:
+        ctl = MRAC.paper(P)
+        kw.update(horizon=5.0, control_period=0.02)
+    task = sc_task if which == "model_based" else sc.task
+    runs = [simulate_mujoco(MujocoPlant.planar2r(), ctl, task, sc.load, compiled=c, **kw)
+            for c in (True, False)]
+    fast, slow = runs
+    assert fast.meta["loop"] == "compiled" and slow.meta["loop"] == "python"
+    assert fast.status == slow.status
+    assert fast.t.shape == slow.t.shape and fast.t.shape[0] > 2
+    if which == "diverging":
+        assert fast.status == "diverged" and fast.message == slow.message
+    for name in ("q", "dq", "q_d", "tau_cmd", "tau_a", "tau_e", "rho_hat", "K", "x_tip"):
+        np.testing.assert_allclose(fast.signals[name], slow.signals[name], rtol=0,
+                                   atol=1e-12, err_msg=name)

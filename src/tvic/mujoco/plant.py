@@ -217,7 +217,8 @@ def _integrator(name):
 
 def simulate_mujoco(plant: MujocoPlant, controller, task, load=None, *, horizon: float,
                     control_period: float | None = None, q0=None, dq0=None, rho0=None,
-                    chain=None, pushes=(), log_every: int = 1, progress=None):
+                    chain=None, pushes=(), log_every: int = 1, progress=None,
+                    compiled: bool = True):
     r"""The closed loop on MuJoCo: the compiled controller at every control tick (zero-order
     hold), MuJoCo's integrator in between.
 
@@ -241,6 +242,11 @@ def simulate_mujoco(plant: MujocoPlant, controller, task, load=None, *, horizon:
     chain : tvic.simulation.Chain, optional
     pushes : sequence of Push
     log_every : int
+    compiled : bool
+        Without walls and pushes, run the loop compiled (:mod:`tvic.mujoco._loop`: the
+        controller ticks and MuJoCo's ``mj_step`` in one compiled loop, the same trajectory
+        as the Python loop); False forces the Python loop. Runs with walls or pushes always
+        use the Python loop (contact measurement and ``mj_applyFT`` go through the bindings).
 
     Returns
     -------
@@ -318,8 +324,13 @@ def simulate_mujoco(plant: MujocoPlant, controller, task, load=None, *, horizon:
     mj_warnings: list = []
     prev_hook = mj.get_mju_user_warning()
     mj.set_mju_user_warning(lambda msg: mj_warnings.append(str(msg).strip()))
+    fast = not walls and not pushes and compiled
     try:
-        for k in range(n_steps + 1):
+        if fast:
+            status, message, kept = _run_compiled(
+                plant, m, d, stepper, load_p, L, n_steps, hold, log_every, h, bound_q, acc,
+                bad, progress)
+        for k in range(n_steps + 1 if not fast else 0):
             t = k * h
             d.time = t
             for i, w in enumerate(walls):
@@ -392,6 +403,8 @@ def simulate_mujoco(plant: MujocoPlant, controller, task, load=None, *, horizon:
         mj.set_mju_user_warning(prev_hook)
     if mj_warnings and status == "diverged":
         message += f" (MuJoCo: {mj_warnings[0]})"
+    if fast and status == "ok":
+        d.time = n_steps * h
     sig = {k_: v[:kept] for k_, v in L.items()}
     sig["e"] = sig["q"] - sig["q_d"]
     sig["de"] = sig["dq"] - sig["dq_d"]
@@ -416,5 +429,56 @@ def simulate_mujoco(plant: MujocoPlant, controller, task, load=None, *, horizon:
                     "t_on": p_.t_on, "t_off": p_.t_off} for p_ in pushes],
         "chain_counters": stepper.counters,
         "mujoco_warnings": mj_warnings[:20],
+        "loop": "compiled" if fast else "python",
     }
     return SimulationResult(sig, status, message, meta)
+
+
+def _run_compiled(plant, m, d, stepper, load_p, L, n_steps, hold, log_every, h, bound_q, acc,
+                  bad, progress):
+    """The loop of :func:`simulate_mujoco` without walls or pushes, compiled
+    (:mod:`tvic.mujoco._loop`), in chunks (progress and Ctrl-C between them). Returns
+    ``(status, message, rows kept)``."""
+    import time as _time
+
+    from ..simulation import engine as E
+    from ..simulation import failure_message
+    from . import _loop
+
+    step, forward, kinematics = _loop.mujoco_functions()
+    T, g, Cm, ctl, S, cc, cs = stepper.compiled_records()
+    n = plant.n_dof
+    load = load_p.signal.arrays()
+    te, d1, d2, tau, zero = (np.zeros(n) for _ in range(5))
+    warn = d.warning.number
+    site = d.site_xpos if plant._tip_site >= 0 else np.zeros((1, 3))
+    args = (step, forward, kinematics, m._address, d._address, d.qpos, d.qvel, d.qacc, d.qfrc_applied,
+            warn, bad, site, plant._tip_site, T, g, Cm, ctl, S, cc, cs, load, te, d1, d2)
+    logs = (L["q"], L["dq"], L["q_d"], L["dq_d"], L["tau_cmd"], L["tau_a"], L["tau_e"],
+            L["rho_hat"], L["K"], L["x_tip"])
+    k, chunk, total = 0, 1000, n_steps + 1
+    try:
+        while k < total:
+            k1 = min(total, k + chunk)
+            t0 = _time.perf_counter()
+            st, k_stop = _loop.run(*args, k, k1, n_steps, hold, log_every, h, stepper.period,
+                                   bound_q, acc, zero, tau, *logs)
+            el = _time.perf_counter() - t0
+            if st != E.OK:
+                break
+            k = k1
+            if progress is not None:
+                progress(min(k, n_steps), n_steps)
+            chunk = int(min(max(chunk * 0.1 / max(el, 1e-6), 256), 1 << 20))
+    except KeyboardInterrupt:
+        return "interrupted", "interrupted; the computed part is kept", max(1, (k - 1) // log_every + 1)
+    if st == E.OK:
+        return "ok", "", n_steps // log_every + 1
+    if st in (_loop.DIVERGED_STATE, _loop.MUJOCO_WARNING):
+        return ("diverged", f"diverged at step {k_stop} (t = {k_stop * h:.6g} s): MuJoCo's "
+                "acceleration or state is not finite, or |q| > 1e3 rad",
+                (k_stop - 1) // log_every + 1)
+    # the controller or the chain stopped at the tick of step k_stop (rows before it kept)
+    S.info[0], S.info[1] = st, 0
+    msg = failure_message(S, 0.0, stepper.cl.plant, stepper.cl.controller)
+    return "diverged", f"t = {k_stop * h:.6g} s: {msg}", (k_stop + log_every - 1) // log_every

@@ -614,6 +614,16 @@ class ControlStepper:
                             self._cs, 0.0, self._q, self._dq, self._S.x, self._a, self.period))
         return (ev, tk) if ev is not None and tk is not None else None
 
+    def compiled_records(self) -> tuple:
+        """``(T, g, Cm, ctl, S, cc, cs)``: the records :func:`tvic.simulation.engine.tick`
+        takes (task signals, reference slot, controller model, controller, engine state,
+        chain constants and state), for a compiled loop around an outside plant
+        (:mod:`tvic.mujoco`) that calls ``eval_slot(T, g, t)`` and ``tick`` itself. They are
+        this stepper's own: :meth:`tick`, :attr:`state` and :attr:`counters` see every
+        update made through them."""
+        return (self.cl.T, self._g, self._Cm, self._ctl, self._S, self.cl.chain_consts,
+                self._cs)
+
     @property
     def reference(self):
         """The task at the last tick: a :class:`tvic.controllers.ReferenceRecord` (``qd``,
