@@ -27,7 +27,9 @@ from .base import (CONTROLLERS, CompiledController, ControlOutput, Controller, I
 from .comparison import Comparison, comparison_controller
 from .model_based import ModelBased
 from .mrac import MRAC
+from .adaptation import Adaptation, SoftStart, excitation, project_pseudo_inertia
 
 __all__ = ["Reference", "ReferenceRecord", "ImpedanceTask", "ControlOutput", "Controller",
-           "CompiledController", "MRAC", "ModelBased", "Comparison", "comparison_controller",
+           "CompiledController", "MRAC", "Adaptation", "SoftStart", "excitation",
+           "project_pseudo_inertia", "ModelBased", "Comparison", "comparison_controller",
            "CONTROLLERS", "register", "controller_type", "check_spd_profile", "laws"]

@@ -39,6 +39,8 @@ from ..errors import ValidationError
 from ..models.base import ManipulatorModel
 from .. import _dispatch as D
 from . import laws
+from . import adaptation as AD
+from .adaptation import Adaptation, SoftStart
 from .base import (NONFINITE_INPUT, NONFINITE_OUTPUT, OK, SINGULAR_GAIN, Controller, register,
                    write_diag)
 
@@ -58,6 +60,16 @@ class MRACConsts(NamedTuple):
     from_estimate: bool     #: gains from rho_hat (else from gain_rho)
     gain_rho: np.ndarray    #: parameters of the gain model, (p,) (zeros if from_estimate)
     floor: float            #: smallest eigenvalue enforced on M(q; rho_hat) [kg m^2]
+    # robust options (tvic.controllers.adaptation); fields of one record type, so every
+    # combination runs the same compiled loop
+    proj: int               #: projection kind (0 none, 1 box)
+    lo: np.ndarray          #: box lower bounds, (p,) (-inf without projection)
+    hi: np.ndarray          #: box upper bounds, (p,) (+inf without projection)
+    sigma: float            #: sigma-modification leakage
+    emod: float             #: e-modification gain
+    dz: float               #: dead zone on |s|_2 [rad/s]
+    center: np.ndarray      #: point of the leakage, (p,)
+    ramp: float             #: soft-start duration [s] (0: off)
 
 
 class MRACWork(NamedTuple):
@@ -87,7 +99,11 @@ def _step(c, w, md, mw, t, q, dq, ref, x, tau_e, tau, A, dx):
     n = q.shape[0]
     Mg, Cg, Minv, KD, S = w.mat[0], w.mat[1], w.mat[2], w.mat[3], w.mat[4]
     t1, t2, e, de, dqr, ddqr, s = w.vec[0], w.vec[1], w.vec[2], w.vec[3], w.vec[4], w.vec[5], w.vec[6]
-    rho = x if c.from_estimate else c.gain_rho
+    xe = x
+    if c.proj == 1:
+        xe = w.pv[3]
+        AD.clip_into(x, c.lo, c.hi, xe)
+    rho = xe if c.from_estimate else c.gain_rho
     D.mass(md, mw, q, rho, Mg)
     D.coriolis(md, mw, q, dq, rho, Cg)
     if not (_finite_matrix(Mg) and _finite_matrix(Cg)):
@@ -98,8 +114,15 @@ def _step(c, w, md, mw, t, q, dq, ref, x, tau_e, tau, A, dx):
                                Minv, w.work, t1, t2, e, de, dqr, ddqr, s):
         return SINGULAR_GAIN
     D.regressor(md, mw, q, dq, dqr, ddqr, w.Y)
-    ok = laws.mrac_output(c.gamma, c.adapt, c.force_comp, ref.K, Mg, Cg, w.Y, x, s, tau_e,
+    ok = laws.mrac_output(c.gamma, c.adapt, c.force_comp, ref.K, Mg, Cg, w.Y, xe, s, tau_e,
                           c.Ginv, c.gdiag, KD, w.pv[0], tau, dx)
+    if c.adapt:
+        AD.robust_update(c.proj, c.lo, c.hi, c.sigma, c.emod, c.dz, c.center, c.Ginv, c.gdiag,
+                         x, s, dx, w.pv[2])
+    if c.ramp > 0.0:
+        r = AD.soft_start_factor(t, c.ramp)
+        for i in range(n):
+            tau[i] *= r
     for i in range(n):
         for j in range(n):
             A[i, j] = 0.0
@@ -154,6 +177,13 @@ class MRAC(Controller):
     mass_floor : float
         With estimate-based gains, the smallest eigenvalue enforced on M(q; rho_hat)
         [kg m^2] (rho_hat(0) = 0 makes it singular).
+    adaptation : Adaptation, optional
+        Robust options of (11): box projection, sigma- and e-modification, dead zone
+        (:mod:`tvic.controllers.adaptation`; their effect on Theorem 1 in
+        docs/robustness.md). Default: the plain law.
+    soft_start : float
+        Safe start [s]: the torque is multiplied by ``(1 - cos(pi t / T)) / 2`` for
+        ``t < T``, so the first torque is zero; 0 (default) switches it off.
 
     Notes
     -----
@@ -170,6 +200,8 @@ class MRAC(Controller):
     force_compensation: bool = False
     adapt: bool = True
     mass_floor: float = 1e-2
+    adaptation: Adaptation = Adaptation()
+    soft_start: float = 0.0
     name: str = "mrac"
 
     _step = _step
@@ -190,6 +222,14 @@ class MRAC(Controller):
         for f in ("include_lambda_dot", "force_compensation", "adapt"):
             if not isinstance(getattr(self, f), (bool, np.bool_)):
                 raise ValidationError(f, "True or False", getattr(self, f))
+        if not isinstance(self.adaptation, Adaptation):
+            raise ValidationError("adaptation", "a tvic.controllers.Adaptation", self.adaptation)
+        self.adaptation.arrays(p)  # checks the shapes against p
+        if self.adaptation.projection == "box" and not self.Gamma_is_diagonal:
+            raise ValidationError("adaptation.projection", "a diagonal Gamma with the box "
+                                  "projection (the clip is the Gamma-metric projection only "
+                                  "then)", "a non-diagonal Gamma")
+        object.__setattr__(self, "soft_start", SoftStart(self.soft_start).duration)
 
     @classmethod
     def paper(cls, model: ManipulatorModel, **kw) -> "MRAC":
@@ -213,10 +253,13 @@ class MRAC(Controller):
         return bool(np.count_nonzero(G - np.diag(np.diag(G))) == 0)
 
     def initial_state(self, rho0=None) -> np.ndarray:
-        """rho_hat(0), shape (p,); zeros by default (the paper's Table 1)."""
-        if rho0 is None:
-            return np.zeros(self.model.n_params)
-        return V.array("rho0", rho0, (self.model.n_params,))
+        """rho_hat(0), shape (p,); zeros by default (the paper's Table 1). With the box
+        projection, rho0 is projected onto the box (clipped)."""
+        p = self.model.n_params
+        x = np.zeros(p) if rho0 is None else V.array("rho0", rho0, (p,)).copy()
+        if self.adaptation.projection == "box":
+            x = np.clip(x, self.adaptation.lower, self.adaptation.upper)
+        return x
 
     def consts(self) -> MRACConsts:
         p = self.model.n_params
@@ -226,12 +269,18 @@ class MRAC(Controller):
             bool(self.include_lambda_dot), bool(self.adapt), bool(self.force_compensation),
             self.gain_rho is None,
             np.zeros(p) if self.gain_rho is None else np.ascontiguousarray(self.gain_rho),
-            float(self.mass_floor))
+            float(self.mass_floor), *self._robust(p))
+
+    def _robust(self, p):
+        a = self.adaptation
+        kind, lo, hi, center = a.arrays(p)
+        return (int(kind), lo, hi, float(a.sigma), float(a.e_mod), float(a.dead_zone), center,
+                float(self.soft_start))
 
     def new_work(self) -> MRACWork:
         n, p = self.model.n_dof, self.model.n_params
         z = np.zeros
-        return MRACWork(z((6, n, n)), z((7, n)), z((3, p)), z((n, p)), z((n, 2 * n)))
+        return MRACWork(z((6, n, n)), z((7, n)), z((4, p)), z((n, p)), z((n, 2 * n)))
 
     def gain_matrices(self, q, dq, rho_hat):
         """``(M_g, C_g)`` used in the gains (27) at this state (the floor applied for

@@ -39,10 +39,11 @@ from ..models.base import ManipulatorModel
 from ..profiles import Constant, Profile, as_profile
 from . import engine as E
 from .chain import Chain, counters_dict
+from .effects import PlantEffects
 from .layout import FIELDS, LogLayout
 from .result import SimulationResult
 
-__all__ = ["simulate", "SimulationResult", "Bounds", "Chain", "ControlStepper", "CONTROL_MODES",
+__all__ = ["simulate", "SimulationResult", "Bounds", "Chain", "PlantEffects", "ControlStepper", "CONTROL_MODES",
            "METHODS", "MAX_LOG_BYTES"]
 
 CONTROL_MODES = ("continuous", "sampled")
@@ -102,6 +103,12 @@ class PlantRec(NamedTuple):
     data: object
     work: object
     rho: np.ndarray
+    fc: np.ndarray       #: Coulomb friction levels (n,) [Nm]
+    fv: np.ndarray       #: viscous friction (n,) [Nm s/rad]
+    vc: float            #: Coulomb smoothing velocity [rad/s]
+    dist: tuple          #: disturbance signal arrays (tvic.profiles.Signal.arrays)
+    has_dist: bool
+    dv: np.ndarray       #: (3, n) scratch of the disturbance's evaluation
 
 
 class ModelRec(NamedTuple):
@@ -209,8 +216,9 @@ class ClosedLoop:
     """The constant parts of one closed loop (plant, controller, task, load, chain), built
     once; :meth:`workspace` makes the mutable records of one run (one per thread)."""
 
-    def __init__(self, plant, controller, task, load, chain, plant_params, period):
+    def __init__(self, plant, controller, task, load, chain, plant_params, period, effects=None):
         n, p_plant = plant.n_dof, plant.n_params
+        self.effects = (PlantEffects() if effects is None else effects).arrays(n)
         self.plant, self.controller, self.task, self.load, self.chain = (plant, controller, task,
                                                                           load, chain)
         self.n, self.p_plant, self.p = n, p_plant, controller.n_state
@@ -234,7 +242,7 @@ class ClosedLoop:
     def workspace(self, q0, dq0, x0):
         """``(P, Cm, ctl, ga, gb, S, cs)``: the mutable records of a run."""
         pc, cm, cc = self._pc, self._cm, self._cc
-        P = PlantRec(pc.data, pc.make_work(), self.rho_p)
+        P = PlantRec(pc.data, pc.make_work(), self.rho_p, *self.effects, np.zeros((3, self.n)))
         # one model scratch when plant and controller share the compiled model (its caches,
         # such as the 2R's trigonometry at the current q, then serve both)
         Cm = ModelRec(cm.data, P.work if cm is pc else cm.make_work())
@@ -257,7 +265,7 @@ def simulate(plant: ManipulatorModel, controller: Controller, task: ImpedanceTas
              atol: float = 1e-12, plant_params: Profile | None = None, log_every: int = 1,
              bounds: Bounds | None = None, max_evaluations: int = 20_000_000,
              max_seconds: float | None = None, progress=None,
-             backend: str | None = None) -> SimulationResult:
+             backend: str | None = None, effects: PlantEffects | None = None) -> SimulationResult:
     """Simulate the closed loop.
 
     Parameters
@@ -303,6 +311,9 @@ def simulate(plant: ManipulatorModel, controller: Controller, task: ImpedanceTas
         ``progress(k, n_steps)``, called between chunks of the run (a UI's progress bar).
     backend : None or "compiled"
         Accepted for compatibility; there is one engine.
+    effects : PlantEffects, optional
+        Joint friction and an unmeasured disturbance torque of the true plant
+        (:mod:`tvic.simulation.effects`); default none.
 
     Returns
     -------
@@ -387,14 +398,17 @@ def simulate(plant: ManipulatorModel, controller: Controller, task: ImpedanceTas
     if max_seconds is not None:
         max_seconds = V.scalar("max_seconds", max_seconds, positive=True)
 
-    cl = ClosedLoop(plant, controller, task, load, chain, plant_params, hold * dt)
+    if effects is not None and not isinstance(effects, PlantEffects):
+        raise ValidationError("effects", "a tvic.simulation.PlantEffects", effects)
+    cl = ClosedLoop(plant, controller, task, load, chain, plant_params, hold * dt, effects)
     meta = {
         "plant": plant.name, "controller": controller.name, "n_dof": n, "dt": dt,
         "horizon": n_steps * dt, "n_steps": n_steps, "control": control,
         "control_period": hold * dt, "method": method, "backend": "compiled",
         "log_every": log_every,
         "breakpoints": np.unique(np.concatenate([task.breakpoints, load.breakpoints] + (
-            [plant_params.breakpoints] if plant_params is not None else []))).tolist(),
+            [plant_params.breakpoints] if plant_params is not None else []) + (
+            [effects.breakpoints] if effects is not None else []))).tolist(),
         "rho_true": plant.parameters().tolist(),
         "parameter_names": plant.parameter_names,
         "joint_names": plant.joint_names,
@@ -402,6 +416,7 @@ def simulate(plant: ManipulatorModel, controller: Controller, task: ImpedanceTas
         "chain": [{"type": e.kind, **{k: _plain(v) for k, v in vars(e).items()}}
                   for e in chain.elements],
         "bounds": {k: v.tolist() for k, v in b.items()},
+        "effects": effects.describe() if effects is not None else None,
     }
     opts = Opts(dt, n_steps, control == "sampled", hold,
                 bool(chain.has_sensing), b["q"], b["dq"], b["rho_hat"], b["tau"])

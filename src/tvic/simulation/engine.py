@@ -65,14 +65,21 @@ def eval_slot(T, g, t):
 
 
 @inline_kernel
-def plant_accel(P, rho, q, dq, tau, A, use_A, te, S, ddq):
-    """The plant's acceleration under ``tau + A q''`` and the load ``te``:
-    ``(M - A) q'' = tau + te - C dq - N`` (M and h left in ``S``). False when singular."""
+def plant_accel(P, rho, t, q, dq, tau, A, use_A, te, S, ddq):
+    """The plant's acceleration at time ``t`` under ``tau + A q''``, the load ``te`` and the
+    plant effects (:mod:`tvic.simulation.effects`): ``(M - A) q'' = tau + te + tau_f(dq)
+    + d(t) - C dq - N`` (M and h left in ``S``). False when singular."""
     n = q.shape[0]
     D.mass(P.data, P.work, q, rho, S.Mp)
     D.bias(P.data, P.work, q, dq, rho, S.h)
     for i in range(n):
-        S.rhs[i] = tau[i] + te[i] - S.h[i]
+        S.rhs[i] = tau[i] + te[i] - S.h[i] - P.fv[i] * dq[i] \
+            - P.fc[i] * np.tanh(dq[i] / P.vc)
+    if P.has_dist:
+        d = P.dist
+        signal_eval(t, d[0], d[1], d[2], d[3], P.dv[0], P.dv[1], P.dv[2])
+        for i in range(n):
+            S.rhs[i] += P.dv[0, i]
     if use_A:
         for i in range(n):
             for j in range(n):
@@ -95,7 +102,7 @@ def deriv(P, Cm, ctl, T, g, S, cc, cs, t, q, dq, x, kq, kv, kx, count):
         S.info[2] = st
         return CONTROLLER
     saturate(cc, cs, t, S.tau, count)
-    if not plant_accel(P, rho, q, dq, S.tau, S.A, ctl.acc, g.te, S, kv):
+    if not plant_accel(P, rho, t, q, dq, S.tau, S.A, ctl.acc, g.te, S, kv):
         return SINGULAR_PLANT
     for i in range(n):
         kq[i] = dq[i]
@@ -220,7 +227,7 @@ def run(P, Cm, ctl, T, ga, gb, S, cc, cs, L, O, k0, k1):
             rho = ga.rho if T.has_sched else P.rho
             for i in range(n):
                 S.tau_app[i] = S.tau_hold[i]
-            if not plant_accel(P, rho, q, dq, S.tau_hold, S.A0, False, ga.te, S, kv[0]):
+            if not plant_accel(P, rho, t, q, dq, S.tau_hold, S.A0, False, ga.te, S, kv[0]):
                 return _stop(S, SINGULAR_PLANT, k)
             if _check(S, O, k, 3, S.tau_app):
                 return S.info[0]
@@ -249,7 +256,8 @@ def run(P, Cm, ctl, T, ga, gb, S, cc, cs, L, O, k0, k1):
                 if stage == 3:
                     eval_slot(T, ga, (k + 1) * dt)
                 rho = g.rho if T.has_sched else P.rho
-                if not plant_accel(P, rho, S.qs, S.dqs, S.tau_hold, S.A0, False, g.te, S,
+                ts = (k + 0.5) * dt if stage < 3 else (k + 1) * dt
+                if not plant_accel(P, rho, ts, S.qs, S.dqs, S.tau_hold, S.A0, False, g.te, S,
                                    kv[stage]):
                     return _stop(S, SINGULAR_PLANT, k)
                 for i in range(n):
