@@ -1,0 +1,316 @@
+r"""The fault suite: one long run per fault and per adaptation law, with pass figures.
+
+Every fault of :data:`FAULTS` is run (by default 600 s at dt = 1 ms) on a base closed loop
+(the paper's 2R task of section 4, or the plant, task and first MRAC controller of a
+scenario file), with three variants of the MRAC adaptation law (:data:`LAWS`):
+
+- ``plain``: the paper's gradient law (11), the reference the others improve on;
+- ``sigma``: sigma-modification (:class:`tvic.controllers.Adaptation`, ``sigma``);
+- ``box``: projection onto a box around the true parameters.
+
+Pass figures (:data:`FIGURES`, each a row of the report's table):
+
+- ``finite``: the run completes and every logged value is finite (every law, every fault);
+- ``in_set`` (``box``): the estimate stays in its box; the integrator state may leave it by
+  at most one step of the update (docs/robustness.md), accepted up to
+  ``IN_SET_TOL`` x the box width;
+- ``drift`` (``sigma``): the drift over the last half of the run,
+  ``|rho_hat(T) - rho_hat(T/2)| / |rho|``, is below 1 % (the issue's "last 300 s" of a
+  600 s run);
+- ``noise_rmse`` (the noise fault, every law): the position RMSE over the run is within
+  2 x the noise-free run's.
+
+The plain law's drift under each fault is reported beside (a figure, not a pass figure).
+"""
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .controllers import MRAC, Adaptation
+from .errors import ValidationError
+from .simulation import PlantEffects, simulate
+from .simulation.chain import Chain, Delay, GaussianNoise, PacketDrop, Quantization, Saturation
+from .profiles import Sinusoid
+
+__all__ = ["FAULTS", "LAWS", "FIGURES", "Fault", "FaultBase", "paper_base", "scenario_base",
+           "run_faults", "write_report"]
+
+#: Integrator-state excursion accepted outside the box, as a fraction of its width.
+IN_SET_TOL = 1e-2
+#: Largest drift over the last half of the run, as a fraction of |rho|, with sigma-mod.
+DRIFT_MAX = 0.01
+#: Largest ratio of the RMSE under noise to the noise-free RMSE.
+NOISE_RATIO_MAX = 2.0
+
+
+@dataclass(frozen=True)
+class Fault:
+    """One fault: a chain, control settings, plant effects or a payload change."""
+
+    name: str
+    description: str
+    chain: tuple = ()
+    control: str = "continuous"
+    period: float | None = None
+    effects: PlantEffects | None = None
+    payload: float = 0.0   #: payload mass [kg] picked up at half the horizon
+
+
+def _faults(n: int):
+    d = np.ones(n)
+    return (
+        Fault("none", "no fault (the reference run)"),
+        Fault("noise", "measurement noise, std 0.01 rad and 0.05 rad/s (1 kHz sampled)",
+              (GaussianNoise(0.01, 0.05, seed=1),), "sampled"),
+        Fault("quantisation", "14-bit encoder (2 pi / 2^14 rad), velocity by difference",
+              (Quantization(2 * np.pi / 2**14, velocity="difference"),), "sampled"),
+        Fault("delay1", "command delay of 1 control period (1 kHz)", (Delay(1),), "sampled"),
+        Fault("delay5", "command delay of 5 control periods (1 kHz)", (Delay(5),), "sampled"),
+        Fault("sampling500", "500 Hz sampling with zero-order hold", (), "sampled", 2e-3),
+        Fault("drop5", "5 % dropped command packets (the last torque held)",
+              (PacketDrop(0.05, seed=2),), "sampled"),
+        Fault("bursts", "bursts of 8 dropped packets every 10 s",
+              ("bursts",), "sampled"),
+        Fault("friction", "Coulomb 0.5 Nm (v_c = 0.01 rad/s) and viscous 0.2 Nm s/rad",
+              effects=PlantEffects(coulomb=0.5, viscous=0.2)),
+        Fault("disturbance", "unmeasured 1 Nm sinusoid at 2 Hz on every joint (above the "
+              "loop's natural frequency, see the report)",
+              effects=PlantEffects(disturbance=Sinusoid(0 * d, d, 2 * np.pi * 2.0))),
+        Fault("payload", "0.5 kg payload at the tool picked up at half the horizon",
+              payload=0.5),
+        Fault("saturation", "torque saturation at 20 Nm per joint", (Saturation(20.0),)),
+    )
+
+
+#: Names of the faults, in report order.
+FAULTS = tuple(f.name for f in _faults(2))
+#: The adaptation laws compared.
+LAWS = ("plain", "sigma", "box")
+#: The pass figures.
+FIGURES = ("finite", "in_set", "drift", "noise_rmse")
+
+
+@dataclass(frozen=True)
+class FaultBase:
+    """The closed loop the faults perturb."""
+
+    name: str
+    plant: object
+    task: object
+    load: object
+    mrac: MRAC
+    dt: float = 1e-3
+    sigma: float = 2e-2
+    box_margin: float = 0.5   #: the box is rho (1 -/+ margin) (componentwise, |rho| used)
+    extra: dict = field(default_factory=dict)
+
+    def law(self, which: str) -> MRAC:
+        rho = self.plant.parameters()
+        if which == "plain":
+            ad = Adaptation()
+        elif which == "sigma":
+            ad = Adaptation(sigma=self.sigma)
+        elif which == "box":
+            w = self.box_margin * np.maximum(np.abs(rho), 1e-3)
+            ad = Adaptation(projection="box", lower=rho - w, upper=rho + w)
+        else:
+            raise ValidationError("law", f"one of {list(LAWS)}", which)
+        kw = {f: getattr(self.mrac, f) for f in ("gamma", "Gamma", "gain_rho",
+                                                  "include_lambda_dot", "force_compensation",
+                                                  "mass_floor", "soft_start")}
+        return MRAC(self.mrac.model, adaptation=ad, name=which, **kw)
+
+
+def paper_base(Gamma: float = 0.1) -> FaultBase:
+    """The paper's 2R, task and load (section 4), MRAC with the paper's gains and
+    ``Gamma = Gamma I`` (0.1: the issue's drift probe)."""
+    from .paper import paper_scenario
+
+    sc = paper_scenario()
+    return FaultBase("paper 2R", sc.plant, sc.task, sc.load, sc.mrac(Gamma=Gamma))
+
+
+def scenario_base(sc) -> FaultBase:
+    """Plant, task, load and first MRAC controller of a loaded scenario."""
+    mr = [c for c in sc.controllers.values() if isinstance(c, MRAC)]
+    if not mr:
+        raise ValidationError("scenario", "a scenario with an MRAC controller", "none")
+    if mr[0].adaptation.projection == "box" and not mr[0].Gamma_is_diagonal:
+        raise ValidationError("scenario", "a diagonal Gamma", "a full Gamma")
+    return FaultBase(sc.name, sc.plant, sc.task, sc.load, mr[0], dt=float(sc.sim.get("dt", 1e-3)))
+
+
+def _chain(f: Fault, horizon: float) -> Chain:
+    els = []
+    for e in f.chain:
+        if e == "bursts":
+            period = 1e-3 if f.period is None else f.period
+            starts = np.arange(5.0, horizon, 10.0)
+            els.append(PacketDrop(0.0, tuple((s, s + 8 * period) for s in starts),
+                                  max_burst=10, seed=3))
+        else:
+            els.append(e)
+    return Chain(tuple(els))
+
+
+def run_one(base: FaultBase, fault: Fault, law: str, horizon: float, log_every: int = 10):
+    """One run of ``law`` under ``fault`` over ``horizon`` seconds."""
+    from .models import mismatch as mm
+
+    pp = None
+    if fault.payload > 0:
+        pp = mm.payload_schedule(base.plant, fault.payload, 0.5 * horizon)
+    kw = {}
+    if fault.control == "sampled":
+        kw = dict(control="sampled", control_period=fault.period or base.dt)
+    return simulate(base.plant, base.law(law), base.task, base.load, horizon=horizon, dt=base.dt,
+                    chain=_chain(fault, horizon), effects=fault.effects, plant_params=pp,
+                    log_every=log_every, **kw)
+
+
+def _figures(base, law, res, rmse_clean):
+    s = res.signals
+    rho = base.plant.parameters()
+    nr = float(np.linalg.norm(rho))
+    x = s["rho_hat"]
+    finite = res.status == "ok" and all(np.all(np.isfinite(v)) for k, v in s.items()
+                                        if k not in ("s", "kd_min_eig"))
+    t = s["t"]
+    i = int(np.searchsorted(t, 0.5 * t[-1] - 1e-9))
+    drift = float(np.linalg.norm(x[-1] - x[i]) / nr) if len(t) > 1 else np.nan
+    rmse = float(np.sqrt(np.mean(s["e"] ** 2))) if len(t) else np.nan
+    out = {"status": res.status, "finite": bool(finite), "drift": drift, "rmse": rmse,
+           "rho_hat_end": x[-1].tolist() if len(t) else [], "rho_hat_norm_end":
+           float(np.linalg.norm(x[-1])) if len(t) else np.nan,
+           "tau_max": float(np.max(np.abs(s["tau_a"]))) if len(t) else np.nan}
+    if law == "box":
+        ad = base.law("box").adaptation
+        width = ad.upper - ad.lower
+        exc = np.maximum(ad.lower - x, x - ad.upper).max(axis=0) / width
+        out["box_excursion"] = float(exc.max())
+        out["in_set"] = bool(exc.max() <= IN_SET_TOL)
+    if law == "sigma":
+        out["drift_pass"] = bool(drift < DRIFT_MAX)
+    if rmse_clean is not None:
+        out["noise_ratio"] = rmse / rmse_clean
+        out["noise_rmse"] = bool(rmse / rmse_clean <= NOISE_RATIO_MAX)
+    return out
+
+
+def run_faults(base: FaultBase, horizon: float = 600.0, faults=None, log_every: int = 10,
+               progress=None) -> dict:
+    """Run the suite; returns ``{"rows": [...], "passed": bool, ...}``.
+
+    Each row: fault, law, the run's figures (status, drift over the last half, RMSE,
+    largest applied torque, the box excursion) and its pass figures.
+    """
+    allf = {f.name: f for f in _faults(base.plant.n_dof)}
+    names = FAULTS if faults is None else tuple(faults)
+    for nm in names:
+        if nm not in allf:
+            raise ValidationError("faults", f"names from {list(FAULTS)}", nm)
+    if "noise" in names and "none" not in names:
+        names = ("none",) + names
+    rows, clean = [], {}
+    t0 = time.perf_counter()
+    for nm in names:
+        for law in LAWS:
+            res = run_one(base, allf[nm], law, horizon, log_every)
+            ref = clean.get(law) if nm == "noise" else None
+            fig = _figures(base, law, res, ref)
+            if nm == "none":
+                clean[law] = fig["rmse"]
+            rows.append({"fault": nm, "law": law, "description": allf[nm].description,
+                         **fig, "message": res.message})
+            if progress is not None:
+                progress(nm, law, fig)
+    checks = []
+    for r in rows:
+        for k in ("finite", "in_set", "drift_pass", "noise_rmse"):
+            if k in r:
+                checks.append(r[k])
+    return {"base": base.name, "horizon": horizon, "dt": base.dt, "rows": rows,
+            "passed": bool(all(checks)), "n_checks": len(checks),
+            "n_passed": int(sum(checks)), "seconds": time.perf_counter() - t0,
+            "rho_true": base.plant.parameters().tolist(),
+            "figures": {"IN_SET_TOL": IN_SET_TOL, "DRIFT_MAX": DRIFT_MAX,
+                        "NOISE_RATIO_MAX": NOISE_RATIO_MAX}}
+
+
+def _mark(v):
+    return "n/a" if v is None else ("pass" if v else "**FAIL**")
+
+
+def write_report(suite: dict, out) -> Path:
+    """``report.md``, ``faults.json`` and ``drift.png`` into the folder ``out``."""
+    from ._io import atomic_write, json_default
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    h = suite["horizon"]
+    lines = [f"# Fault suite: {suite['base']}, {h:g} s at dt = {suite['dt']:g} s", "",
+             f"{suite['n_passed']} of {suite['n_checks']} pass figures hold "
+             f"({'all pass' if suite['passed'] else 'some FAIL'}); true rho = "
+             f"{np.round(suite['rho_true'], 4).tolist()}.", "",
+             "Pass figures: *finite* (the run completes, every logged value finite); *in set* "
+             f"(box law: the estimate within its box up to {IN_SET_TOL:g} x its width); "
+             f"*drift* (sigma law: |rho_hat(T) - rho_hat(T/2)| / |rho| < {DRIFT_MAX:g}); "
+             f"*noise RMSE* (noise fault: RMSE within {NOISE_RATIO_MAX:g} x the noise-free "
+             "run's). The plain law's drift is the reference.", "",
+             "| fault | law | status | finite | in set | drift (last half) / abs(rho) | drift pass "
+             "| RMSE [rad] | noise RMSE | abs(rho_hat(T)) | max abs(tau_a) [Nm] |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in suite["rows"]:
+        lines.append(
+            f"| {r['fault']} | {r['law']} | {r['status']} | {_mark(r['finite'])} | "
+            f"{_mark(r.get('in_set'))} | {r['drift']:.3g} | {_mark(r.get('drift_pass'))} | "
+            f"{r['rmse']:.4g} | {_mark(r.get('noise_rmse'))}"
+            + (f" ({r['noise_ratio']:.3g}x)" if 'noise_ratio' in r else "")
+            + f" | {r['rho_hat_norm_end']:.4g} | {r['tau_max']:.4g} |")
+    lines += ["", "Faults:", ""]
+    seen = set()
+    for r in suite["rows"]:
+        if r["fault"] not in seen:
+            seen.add(r["fault"])
+            lines.append(f"- **{r['fault']}**: {r['description']}")
+    lines += ["", "![drift](drift.png)", ""]
+    atomic_write(out / "report.md", "\n".join(lines) + "\n")
+    atomic_write(out / "faults.json", json.dumps(suite, indent=2, default=json_default))
+    _plot(suite, out / "drift.png")
+    return out
+
+
+def _plot(suite, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = suite["rows"]
+    faults = list(dict.fromkeys(r["fault"] for r in rows))
+    fig, ax = plt.subplots(1, 2, figsize=(12, 4.5))
+    x = np.arange(len(faults))
+    for j, law in enumerate(LAWS):
+        d = [next((r["drift"] for r in rows if r["fault"] == f and r["law"] == law), np.nan)
+             for f in faults]
+        e = [next((r["rmse"] for r in rows if r["fault"] == f and r["law"] == law), np.nan)
+             for f in faults]
+        ax[0].bar(x + (j - 1) * 0.27, np.maximum(d, 1e-12), 0.27, label=law)
+        ax[1].bar(x + (j - 1) * 0.27, e, 0.27, label=law)
+    ax[0].axhline(DRIFT_MAX, color="k", ls="--", lw=1, label=f"pass figure ({DRIFT_MAX:g})")
+    ax[0].set_yscale("log")
+    ax[0].set_ylabel("drift over the last half / |rho|")
+    ax[1].set_ylabel("position RMSE [rad]")
+    for a in ax:
+        a.set_xticks(x)
+        a.set_xticklabels(faults, rotation=45, ha="right")
+        a.legend(fontsize=8)
+    fig.suptitle(f"Fault suite: {suite['base']}, {suite['horizon']:g} s")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
