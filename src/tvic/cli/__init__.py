@@ -35,7 +35,7 @@ def _root(
 
 # subcommand modules register on import
 from . import reproduce  # noqa: E402,F401
-from . import simulate, check, plot  # noqa: E402,F401
+from . import simulate, check, plot, faults  # noqa: E402,F401
 
 
 def main():  # pragma: no cover - entry point
