@@ -11,9 +11,9 @@ scenario file), with three variants of the MRAC adaptation law (:data:`LAWS`):
 Pass figures (:data:`FIGURES`, each a row of the report's table):
 
 - ``finite``: the run completes and every logged value is finite (every law, every fault);
-- ``in_set`` (``box``): the estimate stays in its box; the integrator state may leave it by
-  at most one step of the update (docs/robustness.md), accepted up to
-  ``IN_SET_TOL`` x the box width;
+- ``in_set`` (``box``): the estimate (the integrator's state, as logged) stays in its box,
+  up to rounding (``IN_SET_TOL`` x the box width): the box law caps its update to the
+  update step (``Adaptation.step``), which makes this exact (docs/robustness.md);
 - ``drift`` (``sigma``): the drift over the last half of the run,
   ``|rho_hat(T) - rho_hat(T/2)| / |rho|``, is below 1 % (the issue's "last 300 s" of a
   600 s run);
@@ -41,7 +41,7 @@ __all__ = ["FAULTS", "LAWS", "FIGURES", "Fault", "FaultBase", "paper_base", "sce
            "run_faults", "write_report"]
 
 #: Integrator-state excursion accepted outside the box, as a fraction of its width.
-IN_SET_TOL = 1e-2
+IN_SET_TOL = 1e-9
 #: Largest drift over the last half of the run, as a fraction of |rho|, with sigma-mod.
 DRIFT_MAX = 0.01
 #: Largest ratio of the RMSE under noise to the noise-free RMSE.
@@ -109,7 +109,7 @@ class FaultBase:
     box_margin: float = 0.5   #: the box is rho (1 -/+ margin) (componentwise, |rho| used)
     extra: dict = field(default_factory=dict)
 
-    def law(self, which: str) -> MRAC:
+    def law(self, which: str, step: float | None = None) -> MRAC:
         rho = self.plant.parameters()
         if which == "plain":
             ad = Adaptation()
@@ -117,7 +117,8 @@ class FaultBase:
             ad = Adaptation(sigma=self.sigma)
         elif which == "box":
             w = self.box_margin * np.maximum(np.abs(rho), 1e-3)
-            ad = Adaptation(projection="box", lower=rho - w, upper=rho + w)
+            ad = Adaptation(projection="box", lower=rho - w, upper=rho + w,
+                            step=self.dt if step is None else step)
         else:
             raise ValidationError("law", f"one of {list(LAWS)}", which)
         kw = {f: getattr(self.mrac, f) for f in ("gamma", "Gamma", "gain_rho",
@@ -168,7 +169,7 @@ def run_one(base: FaultBase, fault: Fault, law: str, horizon: float, log_every: 
     kw = {}
     if fault.control == "sampled":
         kw = dict(control="sampled", control_period=fault.period or base.dt)
-    return simulate(base.plant, base.law(law), base.task, base.load, horizon=horizon, dt=base.dt,
+    return simulate(base.plant, base.law(law, fault.period or base.dt), base.task, base.load, horizon=horizon, dt=base.dt,
                     chain=_chain(fault, horizon), effects=fault.effects, plant_params=pp,
                     log_every=log_every, **kw)
 

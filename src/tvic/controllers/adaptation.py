@@ -67,6 +67,15 @@ class Adaptation:
         Threshold s0 >= 0 on ``|s|_2`` [rad/s] below which the update is zero.
     center : array, shape (p,), optional
         The point the leakage pulls towards (a prior estimate); default zeros.
+    step : float
+        With the box: the engine's update step h [s] of the estimate (``dt`` under
+        continuous RK4 control, the control period under sampled control; a larger value
+        is safe). Each evaluation of the update is capped to
+        ``(lower - rho_hat)/h <= rho_hat' <= (upper - rho_hat)/h``, which keeps the
+        integrator's state in the box exactly after every forward-Euler step of length
+        <= h and every RK4 step of length <= h (docs/robustness.md). 0 (default): only the
+        continuous-time projection, whose discretisation may leave the box by up to one
+        step of the update.
     """
 
     projection: str = "none"
@@ -76,12 +85,13 @@ class Adaptation:
     e_mod: float = 0.0
     dead_zone: float = 0.0
     center: object = None
+    step: float = 0.0
 
     def __post_init__(self):
         if self.projection not in PROJECTIONS:
             raise ValidationError("adaptation.projection", f"one of {list(PROJECTIONS)}",
                                   self.projection)
-        for f in ("sigma", "e_mod", "dead_zone"):
+        for f in ("sigma", "e_mod", "dead_zone", "step"):
             object.__setattr__(self, f, V.scalar(f"adaptation.{f}", getattr(self, f),
                                                  nonneg=True))
         if self.projection == "box":
@@ -187,7 +197,8 @@ def clip_into(x, lo, hi, out):
 
 
 @inline_kernel
-def robust_update(kind, lo, hi, sigma, emod, dz, center, Ginv, gdiag, x, s, rho_dot, tmp):
+def robust_update(kind, lo, hi, sigma, emod, dz, center, hstep, Ginv, gdiag, x, s, rho_dot,
+                  tmp):
     """Apply the options of :class:`Adaptation` to the raw update ``rho_dot`` in place
     (dead zone, sigma- and e-modification, then box projection); ``x`` is the integrator's
     estimate, ``s`` the sliding variable, ``tmp`` a (p,) scratch."""
@@ -219,6 +230,13 @@ def robust_update(kind, lo, hi, sigma, emod, dz, center, Ginv, gdiag, x, s, rho_
                 rho_dot[k] = 0.0
             elif x[k] <= lo[k] and rho_dot[k] < 0.0:
                 rho_dot[k] = 0.0
+            if hstep > 0.0:
+                up = (hi[k] - x[k]) / hstep
+                dn = (lo[k] - x[k]) / hstep
+                if rho_dot[k] > up:
+                    rho_dot[k] = up
+                elif rho_dot[k] < dn:
+                    rho_dot[k] = dn
 
 
 # --- physical consistency of one body's inertial parameters ------------------------------

@@ -69,6 +69,7 @@ class MRACConsts(NamedTuple):
     emod: float             #: e-modification gain
     dz: float               #: dead zone on |s|_2 [rad/s]
     center: np.ndarray      #: point of the leakage, (p,)
+    hstep: float            #: update step of the box's discrete cap [s] (0: none)
     ramp: float             #: soft-start duration [s] (0: off)
 
 
@@ -117,8 +118,8 @@ def _step(c, w, md, mw, t, q, dq, ref, x, tau_e, tau, A, dx):
     ok = laws.mrac_output(c.gamma, c.adapt, c.force_comp, ref.K, Mg, Cg, w.Y, xe, s, tau_e,
                           c.Ginv, c.gdiag, KD, w.pv[0], tau, dx)
     if c.adapt:
-        AD.robust_update(c.proj, c.lo, c.hi, c.sigma, c.emod, c.dz, c.center, c.Ginv, c.gdiag,
-                         x, s, dx, w.pv[2])
+        AD.robust_update(c.proj, c.lo, c.hi, c.sigma, c.emod, c.dz, c.center, c.hstep, c.Ginv,
+                         c.gdiag, x, s, dx, w.pv[2])
     if c.ramp > 0.0:
         r = AD.soft_start_factor(t, c.ramp)
         for i in range(n):
@@ -275,7 +276,7 @@ class MRAC(Controller):
         a = self.adaptation
         kind, lo, hi, center = a.arrays(p)
         return (int(kind), lo, hi, float(a.sigma), float(a.e_mod), float(a.dead_zone), center,
-                float(self.soft_start))
+                float(a.step), float(self.soft_start))
 
     def new_work(self) -> MRACWork:
         n, p = self.model.n_dof, self.model.n_params
