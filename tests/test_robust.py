@@ -81,7 +81,13 @@ def test_pseudo_inertia_matches_pinocchio():
     pin = _pinocchio()
     rng = np.random.default_rng(0)
     for _ in range(20):
-        I = pin.Inertia.Random()
+        # a real body: mass > 0, centre of mass, principal moments with strict triangle
+        # inequalities (a positive density), rotated
+        m = rng.uniform(0.1, 5.0)
+        a = rng.uniform(0.1, 1.0, 3)          # second moments of the density, > 0
+        moments = np.array([a[1] + a[2], a[0] + a[2], a[0] + a[1]]) * m
+        R = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+        I = pin.Inertia(m, rng.normal(size=3), R @ np.diag(moments) @ R.T)
         pi = I.toDynamicParameters()
         J = AD.pseudo_inertia(pi)
         np.testing.assert_allclose(J, I.toPseudoInertia().toMatrix(), atol=1e-12)
@@ -89,7 +95,10 @@ def test_pseudo_inertia_matches_pinocchio():
         # a consistent body with J >= eps I is returned unchanged
         assert np.linalg.eigvalsh(J)[0] > 1e-6
         np.testing.assert_allclose(AD.project_pseudo_inertia(pi), pi, atol=1e-9)
-    del rng
+    # an inconsistent one (negative mass) is changed
+    bad = np.array([-1.0, 0, 0, 0, 1, 0, 1, 0, 0, 1])
+    assert np.linalg.eigvalsh(AD.pseudo_inertia(bad))[0] < 0
+    assert not np.allclose(AD.project_pseudo_inertia(bad), bad)
 
 
 @settings(max_examples=200, deadline=None)
@@ -198,9 +207,11 @@ def test_soft_start_first_torque_is_zero_and_follows_the_ramp():
 
 def test_saturation_limit_never_exceeded():
     sc = paper_scenario()
-    r = sc.run(sc.mrac(), horizon=2.0, chain=Chain((Saturation(20.0),)))
-    assert np.abs(r.signals["tau_a"]).max() <= 20.0
-    assert np.abs(r.signals["tau_cmd"]).max() > 20.0  # it acted
+    for kw in ({}, {"control": "sampled", "control_period": 2e-3}):
+        r = sc.run(sc.mrac(), horizon=2.0, chain=Chain((Saturation(20.0),)), **kw)
+        assert np.abs(r.signals["tau_a"]).max() <= 20.0
+        # it acted (the unsaturated law commands 1305 Nm at t = 0)
+        assert r.meta["chain_counters"]["saturation"]["count"] > 0
 
 
 def test_unmeasured_disturbance_equals_the_same_load_for_law_10():
@@ -216,28 +227,29 @@ def test_unmeasured_disturbance_equals_the_same_load_for_law_10():
     np.testing.assert_allclose(a.signals["q"], b.signals["q"], rtol=0, atol=1e-12)
 
 
-def test_viscous_friction_dissipates_a_free_motion():
-    """With zero stiffness-free torque (adapt off, true model, at rest start off the
-    trajectory) compare the plant with and without friction: friction reduces the energy
-    the controller has to remove, so the kinetic energy at the end differs; the viscous
-    term alone at a state equals -f_v dq (checked through a one-step RK4 by hand)."""
+def test_friction_enters_the_plant_as_derived():
+    """Over one tiny step the velocity change with friction minus the one without is
+    dt M^-1 tau_f(dq0), tau_f = -f_v dq - f_c tanh(dq / v_c), to first order in dt (the
+    controller's reaction to the changed velocity is O(dt^2))."""
     from tvic.simulation import simulate
-    from tvic.controllers import Comparison, comparison_controller
+    from tvic.controllers import comparison_controller
 
     sc = paper_scenario()
     c = comparison_controller(sc.plant, gamma=0.04)
-    fv = np.array([0.3, 0.7])
-    dq0 = np.array([1.0, -2.0])
-    dt = 1e-4
-    a = simulate(sc.plant, c, sc.task, None, horizon=dt, dt=dt, dq0=dq0)
-    b = simulate(sc.plant, c, sc.task, None, horizon=dt, dt=dt, dq0=dq0,
-                 effects=PlantEffects(viscous=fv))
-    # first-order: the velocity change differs by dt M^-1 (-f_v dq0)
-    M = sc.plant.mass_matrix(a.signals["q"][0], sc.plant.parameters())
-    expect = dt * np.linalg.solve(M, -fv * dq0)
-    got = b.signals["dq"][1] - a.signals["dq"][1]
-    np.testing.assert_allclose(got, expect, rtol=2e-2)
-    del Comparison
+    fv, fc, vc = np.array([0.3, 0.7]), np.array([0.5, 0.2]), 0.05
+    dq0 = np.array([0.02, -2.0])
+    errs = []
+    for dt in (1e-6, 1e-7):
+        a = simulate(sc.plant, c, sc.task, None, horizon=dt, dt=dt, dq0=dq0)
+        b = simulate(sc.plant, c, sc.task, None, horizon=dt, dt=dt, dq0=dq0,
+                     effects=PlantEffects(coulomb=fc, viscous=fv, coulomb_velocity=vc))
+        M = sc.plant.mass_matrix(a.signals["q"][0], sc.plant.parameters())
+        expect = dt * np.linalg.solve(M, -fv * dq0 - fc * np.tanh(dq0 / vc))
+        got = b.signals["dq"][1] - a.signals["dq"][1]
+        errs.append(np.abs(got / expect - 1).max())
+    # first order: the relative error shrinks with dt (tenfold here) and is small
+    assert errs[1] < 1e-3
+    assert errs[1] < 0.2 * errs[0]
 
 
 def test_excitation_vanishes_where_the_paper_trajectory_stops():
