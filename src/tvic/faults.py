@@ -38,7 +38,7 @@ from .simulation.chain import Chain, Delay, GaussianNoise, PacketDrop, Quantizat
 from .profiles import Sinusoid
 
 __all__ = ["FAULTS", "LAWS", "FIGURES", "Fault", "FaultBase", "paper_base", "scenario_base",
-           "run_faults", "write_report"]
+           "run_faults", "write_report", "safe_start_study"]
 
 #: Integrator-state excursion accepted outside the box, as a fraction of its width.
 IN_SET_TOL = 1e-9
@@ -243,6 +243,28 @@ def run_faults(base: FaultBase, horizon: float = 600.0, faults=None, log_every: 
                         "NOISE_RATIO_MAX": NOISE_RATIO_MAX}}
 
 
+def safe_start_study(durations=(0.0, 0.1, 0.5, 1.0), limit: float = 50.0) -> list:
+    """The paper's run (section 4: 20 s, Table 2 gains, Gamma = 80 I) with the safe start
+    of duration T (:class:`tvic.controllers.SoftStart`) and with or without a torque
+    saturation at ``limit`` [Nm]: position RMSE, peak torque and final estimate per row
+    (T = 0 without saturation is the paper's unlimited run)."""
+    from .metrics import window_metrics
+    from .paper import paper_scenario
+
+    sc = paper_scenario()
+    rows = []
+    for T in durations:
+        for lim in (None, limit):
+            ch = Chain((Saturation(lim),)) if lim is not None else None
+            r = sc.run(sc.mrac(soft_start=T), chain=ch)
+            m = window_metrics(r)
+            rows.append({"soft_start": T, "saturation": lim, "status": r.status,
+                         "rmse_e": m["rmse_e"], "peak_tau": m["peak_tau"],
+                         "first_tau": r.signals["tau_a"][0].tolist(),
+                         "rho_hat_end": r.signals["rho_hat"][-1].tolist()})
+    return rows
+
+
 def _mark(v):
     return "n/a" if v is None else ("pass" if v else "**FAIL**")
 
@@ -280,6 +302,20 @@ def write_report(suite: dict, out) -> Path:
             seen.add(r["fault"])
             lines.append(f"- **{r['fault']}**: {r['description']}")
     lines += ["", "![drift](drift.png)", ""]
+    ss = suite.get("safe_start")
+    if ss:
+        lines += ["## Safe start and saturation on the paper's run", "",
+                  "The paper's section 4 (20 s, Table 2 gains, Gamma = 80 I); the first row is "
+                  "the paper's unlimited run.", "",
+                  "| soft start T [s] | saturation [Nm] | status | RMSE e [rad] | peak abs(tau_a) [Nm] "
+                  "| tau_a(0) [Nm] | rho_hat(20 s) |", "|---|---|---|---|---|---|---|"]
+        for r in ss:
+            lines.append(f"| {r['soft_start']:g} | {r['saturation'] or 'none'} | {r['status']} | "
+                         f"{np.round(r['rmse_e'], 4).tolist()} | "
+                         f"{np.round(r['peak_tau'], 1).tolist()} | "
+                         f"{np.round(r['first_tau'], 1).tolist()} | "
+                         f"{np.round(r['rho_hat_end'], 3).tolist()} |")
+        lines.append("")
     atomic_write(out / "report.md", "\n".join(lines) + "\n")
     atomic_write(out / "faults.json", json.dumps(suite, indent=2, default=json_default))
     _plot(suite, out / "drift.png")
