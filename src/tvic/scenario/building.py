@@ -372,6 +372,7 @@ class Builder:
             except Skip:
                 pass
             self.resolved["initial"] = dump(ini)
+        self.acc_feedback = any(getattr(c, "acc_feedback", False) for c in ctrls.values())
         sim = self.simulation(plant, len(ctrls) or 1)
         windows = self.windows(sim)
         log = p["log"] or S.LogSpec()
@@ -387,7 +388,8 @@ class Builder:
             return None
         load = built.get("load") or Constant(np.zeros(n))
         order = ["scenario", "robot", "controllers", "trajectory", "stiffness", "damping", "load",
-                 "initial", "simulation", "chain", "log", "metrics"]
+                 "initial", "simulation", "chain", "plant_effects", "actuation", "log",
+                 "metrics"]
         resolved = {k: self.resolved[k] for k in order if k in self.resolved}
         return dict(name=name, description=info.description, seed=seed, resolved=resolved,
                     plant=plant, task=task, load=load, controllers=ctrls, rho0=rho0s,
@@ -413,6 +415,55 @@ class Builder:
             self.err("simulation.control: expected 'sampled' with chain elements other than "
                      f"saturation, got {s.control!r}")
         return chain
+
+    def actuation_limits(self, plant, chain, s):
+        """The robot's effort limits as a saturation element, by default, when the chain
+        has none (``[actuation] effort_limits = false`` switches it off)."""
+        from ..simulation.chain import Chain, Saturation
+
+        act = self.p.get("actuation") or S.ActuationSpec()
+        self.resolved["actuation"] = dump(act)
+        if not act.effort_limits or (chain is not None and chain.get("saturation")):
+            return chain
+        if s.control == "continuous" and getattr(self, "acc_feedback", False):
+            # an acceleration-feedback law's algebraic loop cannot be clipped (simulate
+            # refuses it): the limits are then not applied (the run's meta lists its chain)
+            return chain
+        f = getattr(plant, "effort_limits", None)
+        try:
+            lim = np.asarray(f() if callable(f) else f, dtype=float) if f is not None else None
+        except Exception:  # noqa: BLE001 - a model without limits
+            lim = None
+        if lim is None or lim.shape != (plant.n_dof,) or not np.all(np.isfinite(lim) & (lim > 0)):
+            return chain
+        els = tuple(chain.elements) if chain is not None else ()
+        return Chain(els + (Saturation(lim),))
+
+    def plant_effects(self, plant):
+        """The ``[plant_effects]`` table as a :class:`tvic.simulation.PlantEffects`."""
+        from ..simulation.effects import PlantEffects
+
+        spec = self.p.get("plant_effects")
+        if spec is None:
+            return None
+        n = plant.n_dof
+        d = dump(spec)
+        try:
+            fc = self.vector("plant_effects.coulomb", spec.coulomb, n, nonneg=True)
+            fv = self.vector("plant_effects.viscous", spec.viscous, n, nonneg=True)
+            dist = None
+            if spec.disturbance is not None:
+                dist, dd = self.profile("plant_effects.disturbance", spec.disturbance, "vector")
+                d["disturbance"] = dd
+        except Skip:
+            return None
+        self.resolved["plant_effects"] = d
+        try:
+            return PlantEffects(coulomb=fc, viscous=fv, coulomb_velocity=spec.coulomb_velocity,
+                                disturbance=dist)
+        except TvicError as exc:
+            self.err(f"plant_effects: {exc}")
+            return None
 
     def simulation(self, plant, n_ctrl):
         s = self.p["simulation"]
@@ -450,8 +501,12 @@ class Builder:
         sim = {"horizon": s.horizon, "dt": s.dt, "control": s.control,
                "control_period": s.control_period, "method": s.method}
         chain = self.chain(s)
+        chain = self.actuation_limits(plant, chain, s)
         if chain is not None and not chain.empty:
             sim["chain"] = chain
+        effects = self.plant_effects(plant)
+        if effects is not None:
+            sim["effects"] = effects
         if s.method == "scipy":
             sim.update(rtol=s.rtol, atol=s.atol)
         return sim
@@ -620,10 +675,33 @@ def build_mrac(b, key, s, label, plant, pick, has_damping):
     else:
         rho0 = b.vector(f"{key}.rho0", s.rho0, p)
     gain = {"true": pick["true"], "nominal": pick["nominal"], "estimate": None}[s.gain_model]
+    ad = adaptation_from_spec(b, f"{key}.adaptation", s.adaptation, p, pick)
     return MRAC(plant, gamma=s.gamma, Gamma=G, gain_rho=gain,
                 include_lambda_dot=s.include_lambda_dot,
                 force_compensation=s.force_compensation, adapt=s.adapt,
-                mass_floor=s.mass_floor, name=label), rho0
+                mass_floor=s.mass_floor, adaptation=ad, soft_start=s.soft_start,
+                name=label), rho0
+
+
+def adaptation_from_spec(b, key, a, p, pick):
+    """The :class:`tvic.controllers.Adaptation` of an ``[controllers.adaptation]`` table."""
+    from ..controllers import Adaptation
+
+    lo = b.vector(f"{key}.lower", a.lower, p) if a.lower is not None else None
+    hi = b.vector(f"{key}.upper", a.upper, p) if a.upper is not None else None
+    if isinstance(a.center, str):
+        center = None if a.center == "zero" else pick[a.center].copy()
+    else:
+        center = b.vector(f"{key}.center", a.center, p)
+    if a.projection == "box" and (lo is None or hi is None):
+        b.err(f"{key}: expected lower and upper with projection = 'box'")
+        raise Skip
+    try:
+        return Adaptation(projection=a.projection, lower=lo, upper=hi, sigma=a.sigma,
+                          e_mod=a.e_mod, dead_zone=a.dead_zone, center=center, step=a.step)
+    except TvicError as exc:
+        b.err(f"{key}: {exc}")
+        raise Skip from None
 
 
 def build_comparison(b, key, s, label, plant, pick, has_damping):

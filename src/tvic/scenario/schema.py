@@ -272,6 +272,50 @@ class RobotSpec(_Strict):
                                            "plant during the run")
 
 
+# --- robust adaptation, plant effects, actuation limits (issue 13) ----------------------
+
+class AdaptationSpec(_Strict):
+    """Robust options of the MRAC adaptation law (11) (tvic.controllers.Adaptation)."""
+
+    projection: Literal["none", "box"] = Field("none", description="'box': keep rho_hat in "
+                                               "[lower, upper] (needs a diagonal Gamma)")
+    lower: Optional[Array] = Field(None, description="box lower bounds, p numbers [model units]")
+    upper: Optional[Array] = Field(None, description="box upper bounds, p numbers [model units]")
+    step: NonNegFloat = Field(0.0, description="update step h of the box's discrete cap [s] "
+                              "(dt, or the control period when sampled; 0: off, the state may "
+                              "then leave the box by one step)")
+    sigma: NonNegFloat = Field(0.0, description="sigma-modification leakage: adds -sigma "
+                               "Gamma^-1 (rho_hat - center) to the update")
+    e_mod: NonNegFloat = Field(0.0, description="e-modification gain nu [1/rad]: adds -nu |s| "
+                               "Gamma^-1 (rho_hat - center)")
+    dead_zone: NonNegFloat = Field(0.0, description="no adaptation while |s|_2 <= dead_zone "
+                                   "[rad/s]")
+    center: Annotated[Any, BeforeValidator(_array_or("zero", "true", "nominal"))] = Field(
+        "zero", description="point the leakage pulls towards: 'zero', 'true', 'nominal' or p "
+        "numbers [model units]")
+
+
+class PlantEffectsSpec(_Strict):
+    """Friction and an unmeasured disturbance of the true plant (tvic.simulation.PlantEffects)."""
+
+    coulomb: Array = Field(0.0, description="Coulomb friction level f_c [Nm]: number or one "
+                           "per joint, >= 0")
+    viscous: Array = Field(0.0, description="viscous friction f_v [Nm s/rad]: number or one "
+                           "per joint, >= 0")
+    coulomb_velocity: PosFloat = Field(1e-2, description="smoothing velocity v_c of "
+                                       "f_c tanh(dq / v_c) [rad/s]")
+    disturbance: Optional["ProfileSpec"] = Field(None, description="unmeasured disturbance "
+                                                 "torque d(t) [Nm] (a profile; law (36) does "
+                                                 "not see it)")
+
+
+class ActuationSpec(_Strict):
+    """Actuation limits applied by default where the robot has them."""
+
+    effort_limits: bool = Field(True, description="saturate the torque at the robot's effort "
+                                "limits (URDF) when the chain has no saturation element")
+
+
 # --- controllers ------------------------------------------------------------------------
 
 ModelChoice = Literal["true", "nominal", "zero"]
@@ -299,6 +343,10 @@ class MRACSpec(_Strict):
     rho0: Annotated[Any, BeforeValidator(_array_or("zero", "true", "nominal"))] = Field(
         "zero", description="initial estimate rho_hat(0): 'zero' (paper), 'true', 'nominal' "
         "or a vector of p numbers [model units]")
+    adaptation: AdaptationSpec = Field(AdaptationSpec(), description="robust options of the "
+                                       "adaptation law (docs/robustness.md)")
+    soft_start: NonNegFloat = Field(0.0, description="safe start T [s]: the torque is "
+                                    "multiplied by (1 - cos(pi t / T)) / 2 for t < T (0: off)")
 
 
 class ComparisonSpec(_Strict):
@@ -412,8 +460,12 @@ class ScenarioSpec(_Strict):
                               "([[chain]] tables with a 'type': noise, quantization, delay, "
                               "rate_limit, saturation, packet_drop, and that element's fields; "
                               "all but saturation need control = 'sampled')")
+    plant_effects: Optional[PlantEffectsSpec] = Field(None, description="friction and an "
+                                                      "unmeasured disturbance of the plant")
+    actuation: ActuationSpec = Field(ActuationSpec(), description="actuation limits")
     log: LogSpec = Field(LogSpec(), description="what signals.npz contains")
     metrics: MetricsSpec = Field(MetricsSpec(), description="metric windows")
 
 
+PlantEffectsSpec.model_rebuild()
 SECTIONS = tuple(ScenarioSpec.model_fields)
