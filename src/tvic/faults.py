@@ -107,6 +107,7 @@ class FaultBase:
     dt: float = 1e-3
     sigma: float = 2e-2
     box_margin: float = 0.5   #: the box is rho (1 -/+ margin) (componentwise, |rho| used)
+    rho0: object = None       #: initial estimate (None: zeros; clipped to the box by the box law)
     extra: dict = field(default_factory=dict)
 
     def law(self, which: str, step: float | None = None) -> MRAC:
@@ -138,12 +139,15 @@ def paper_base(Gamma: float = 0.1) -> FaultBase:
 
 def scenario_base(sc) -> FaultBase:
     """Plant, task, load and first MRAC controller of a loaded scenario."""
-    mr = [c for c in sc.controllers.values() if isinstance(c, MRAC)]
+    mr = [(k, c) for k, c in sc.controllers.items() if isinstance(c, MRAC)]
     if not mr:
         raise ValidationError("scenario", "a scenario with an MRAC controller", "none")
-    if mr[0].adaptation.projection == "box" and not mr[0].Gamma_is_diagonal:
-        raise ValidationError("scenario", "a diagonal Gamma", "a full Gamma")
-    return FaultBase(sc.name, sc.plant, sc.task, sc.load, mr[0], dt=float(sc.sim.get("dt", 1e-3)))
+    label, c = mr[0]
+    if not c.Gamma_is_diagonal:
+        raise ValidationError("scenario", "an MRAC controller with a diagonal Gamma (the box "
+                              "law of the suite needs one)", "a full Gamma")
+    return FaultBase(sc.name, sc.plant, sc.task, sc.load, c, dt=float(sc.sim.get("dt", 1e-3)),
+                     rho0=sc.rho0.get(label))
 
 
 def _chain(f: Fault, horizon: float) -> Chain:
@@ -171,7 +175,7 @@ def run_one(base: FaultBase, fault: Fault, law: str, horizon: float, log_every: 
         kw = dict(control="sampled", control_period=fault.period or base.dt)
     return simulate(base.plant, base.law(law, fault.period or base.dt), base.task, base.load, horizon=horizon, dt=base.dt,
                     chain=_chain(fault, horizon), effects=fault.effects, plant_params=pp,
-                    log_every=log_every, **kw)
+                    rho0=base.rho0, log_every=log_every, **kw)
 
 
 def _figures(base, law, res, rmse_clean):
@@ -189,6 +193,14 @@ def _figures(base, law, res, rmse_clean):
            "rho_hat_end": x[-1].tolist() if len(t) else [], "rho_hat_norm_end":
            float(np.linalg.norm(x[-1])) if len(t) else np.nan,
            "tau_max": float(np.max(np.abs(s["tau_a"]))) if len(t) else np.nan}
+    vel = getattr(base.plant, "velocity_limits", None)
+    try:
+        vel = np.asarray(vel() if callable(vel) else vel, float) if vel is not None else None
+    except Exception:  # noqa: BLE001 - a model without velocity limits
+        vel = None
+    if vel is not None and vel.shape == (s["dq"].shape[1],) and len(t):
+        # the velocity limits as a check: the largest |dq_i| / limit_i of the run
+        out["velocity_ratio"] = float(np.max(np.abs(s["dq"]) / vel))
     if law == "box":
         ad = base.law("box").adaptation
         width = ad.upper - ad.lower
