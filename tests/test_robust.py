@@ -260,3 +260,31 @@ def test_excitation_vanishes_where_the_paper_trajectory_stops():
     t, mu = AD.excitation(sc.plant, sc.task, horizon=12.0, window=2.0, dt=1e-2)
     assert np.all(mu[t > 8.0 + 1e-9] == 0.0)
     assert mu[np.searchsorted(t, 4.0)] > 0.0
+
+
+def test_e_modification_bounds_the_drift():
+    """e-modification under the same disturbance: the drift over the second half is below
+    1 % of |rho| and 10 x below the plain law's."""
+    sc = paper_scenario()
+    nr = np.linalg.norm(sc.plant.parameters())
+    d = {}
+    for name, ad in (("plain", Adaptation()), ("emod", Adaptation(e_mod=1.0))):
+        r = sc.run(sc.mrac(Gamma=0.1, adaptation=ad), horizon=120.0, effects=DIST,
+                   log_every=100)
+        x = r.signals["rho_hat"]
+        d[name] = np.linalg.norm(x[-1] - x[len(x) // 2]) / nr
+    assert d["emod"] < 0.01
+    assert d["emod"] < 0.1 * d["plain"]
+
+
+def test_dead_zone_freezes_the_estimate_inside_it():
+    """A dead zone wider than the largest |s| of the run: the estimate never moves (the
+    same run without the zone is first measured, so the threshold is derived, not set)."""
+    sc = paper_scenario()
+    r0 = sc.run(sc.mrac(), horizon=2.0)
+    smax = np.linalg.norm(r0.signals["s"], axis=1).max()
+    assert np.abs(r0.signals["rho_hat"][-1]).max() > 0  # it adapts without the zone
+    r = sc.run(sc.mrac(adaptation=Adaptation(dead_zone=2.0 * smax)), horizon=2.0)
+    # with a frozen estimate the trajectory differs, so check |s| stayed inside the zone
+    assert np.linalg.norm(r.signals["s"], axis=1).max() <= 2.0 * smax
+    assert np.all(r.signals["rho_hat"] == 0.0)
