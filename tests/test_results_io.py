@@ -277,9 +277,10 @@ def test_two_real_processes_writing_one_folder(tmp_path):
 
 @pytest.mark.parametrize("sig,code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
 def test_interrupted_run_saves_what_it_computed(tmp_path, sig, code):
-    # the same loops, compiled (or loaded) and cached on disk first: with a cold cache the
-    # signal below would land while numba compiles, before the run has computed anything
-    warm = _scenario(tmp_path, LONG.replace("horizon = 60.0", "horizon = 0.05"), "warm.toml")
+    # the same loops (the example as shipped, 4 s), compiled or loaded and cached on disk
+    # first: with a cold cache the signal below would land while numba compiles, before the
+    # run has computed anything
+    warm = _scenario(tmp_path, LONG.replace("horizon = 60.0", "horizon = 4.0 "), "warm.toml")
     assert _cli("simulate", warm, "--out", tmp_path / "warm", "-q", "--no-precheck",
                 "--no-figures").exit_code == 0
     sc = _scenario(tmp_path, LONG)
