@@ -125,7 +125,9 @@ def window_metrics(result, t0: float = 0.0, t1: float = math.inf) -> dict:
     """
     sig = result.signals
     t = sig["t"]
-    dt = float(result.meta.get("dt", t[1] - t[0] if t.size > 1 else 1.0))
+    # spacing of the samples: dt times log_every (the samples are t_k = k dt log_every)
+    dt = float(result.meta["dt"]) * int(result.meta.get("log_every", 1)) \
+        if "dt" in result.meta else float(t[1] - t[0] if t.size > 1 else 1.0)
     w = _window_index(t.shape[0], t0, t1, dt)
     mask = np.zeros(t.shape[0], dtype=bool)
     mask[w] = True

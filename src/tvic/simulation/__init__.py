@@ -43,14 +43,17 @@ from .chain import Chain, counters_dict
 from .effects import PlantEffects
 from .layout import FIELDS, LogLayout
 from .result import SimulationResult
+from .streaming import WindowAccumulator
 
 __all__ = ["simulate", "SimulationResult", "Bounds", "Chain", "PlantEffects", "ControlStepper", "CONTROL_MODES",
-           "METHODS", "MAX_LOG_BYTES"]
+           "METHODS", "MAX_LOG_BYTES", "STREAM_BUFFER_ROWS", "WindowAccumulator"]
 
 CONTROL_MODES = ("continuous", "sampled")
 METHODS = ("rk4", "scipy")
 #: Largest log a run may allocate [bytes] (``log_every`` thins it).
 MAX_LOG_BYTES = 4 * 2**30
+#: Rows of the log buffer of a run that keeps only its window metrics (keep_signals=False).
+STREAM_BUFFER_ROWS = 4096
 
 
 @dataclass(frozen=True)
@@ -181,10 +184,11 @@ class State(NamedTuple):
 
 
 class LogRec(NamedTuple):
-    rows: np.ndarray
-    off: np.ndarray
-    every: int
-    sched: bool
+    rows: np.ndarray   #: the log buffer, (n_buffer_rows, width)
+    off: np.ndarray    #: offsets of the fields in a row (FIELDS[1:] order)
+    every: int         #: log every k-th step
+    sched: bool        #: the plant's parameters follow a schedule
+    base: np.ndarray   #: (1,) int: the run's row index held in rows[0]
 
 
 class Opts(NamedTuple):
@@ -267,7 +271,8 @@ def simulate(plant: ManipulatorModel, controller: Controller, task: ImpedanceTas
              atol: float = 1e-12, plant_params: Profile | None = None, log_every: int = 1,
              bounds: Bounds | None = None, max_evaluations: int = 20_000_000,
              max_seconds: float | None = None, progress=None,
-             backend: str | None = None, effects: PlantEffects | None = None) -> SimulationResult:
+             backend: str | None = None, effects: PlantEffects | None = None,
+             windows=None, keep_signals: bool = True) -> SimulationResult:
     """Simulate the closed loop.
 
     Parameters
@@ -316,6 +321,16 @@ def simulate(plant: ManipulatorModel, controller: Controller, task: ImpedanceTas
     effects : PlantEffects, optional
         Joint friction and an unmeasured disturbance torque of the true plant
         (:mod:`tvic.simulation.effects`); default none.
+    windows : sequence of (name, t0, t1), optional
+        Closed time windows [s] (``t1`` may be ``inf``) whose metrics
+        (:mod:`tvic.simulation.streaming`: RMSE and peak of e, RMSE, mean and peak of
+        tau_a, the smallest eigenvalue of sym(K_D), the largest rise of V) are accumulated
+        as the run proceeds, into ``result.meta["window_metrics"]`` (``{name: metrics}``).
+    keep_signals : bool
+        Keep every logged sample (default). False: the log is a buffer of
+        :data:`STREAM_BUFFER_ROWS` rows reused chunk by chunk (memory independent of the
+        horizon), ``windows`` are folded in from each chunk, and ``signals`` holds the last
+        logged sample only (``meta["signals_kept"] == "last"``).
 
     Returns
     -------
@@ -382,7 +397,7 @@ def simulate(plant: ManipulatorModel, controller: Controller, task: ImpedanceTas
     b = bounds.resolve(plant, controller.n_state)
     layout = LogLayout(n, controller.n_state)
     n_rows = n_steps // log_every + 1
-    if n_rows * layout.width * 8 > MAX_LOG_BYTES:
+    if keep_signals and n_rows * layout.width * 8 > MAX_LOG_BYTES:
         raise ValidationError("horizon", f"a log of at most {MAX_LOG_BYTES / 2**30:.0f} GiB "
                               f"(use log_every; this run would log {n_rows} rows of "
                               f"{layout.width} numbers)", horizon)
@@ -400,6 +415,9 @@ def simulate(plant: ManipulatorModel, controller: Controller, task: ImpedanceTas
     if max_seconds is not None:
         max_seconds = V.scalar("max_seconds", max_seconds, positive=True)
 
+    if not isinstance(keep_signals, (bool, np.bool_)):
+        raise ValidationError("keep_signals", "True or False", keep_signals)
+    windows = None if windows is None else _windows("windows", windows)
     if effects is not None and not isinstance(effects, PlantEffects):
         raise ValidationError("effects", "a tvic.simulation.PlantEffects", effects)
     cl = ClosedLoop(plant, controller, task, load, chain, plant_params, hold * dt, effects)
@@ -422,11 +440,44 @@ def simulate(plant: ManipulatorModel, controller: Controller, task: ImpedanceTas
     }
     opts = Opts(dt, n_steps, control == "sampled", hold,
                 bool(chain.has_sensing), b["q"], b["dq"], b["rho_hat"], b["tau"])
+    acc = None if windows is None else WindowAccumulator(
+        windows, n, dt, log_every, meta["breakpoints"])
     if method == "scipy":
         meta.update(rtol=rtol, atol=atol)
-        return _run_scipy(cl, q0, dq0, x0, opts, layout, log_every, meta, rtol, atol,
-                          max_evaluations, max_seconds)
-    return _run_rk4(cl, q0, dq0, x0, opts, layout, log_every, meta, progress)
+        res = _run_scipy(cl, q0, dq0, x0, opts, layout, log_every, meta, rtol, atol,
+                         max_evaluations, max_seconds)
+        if acc is not None:
+            acc.update(res.signals)
+            res.meta["window_metrics"] = acc.result()
+        if not keep_signals:
+            res.signals = {k: v[-1:].copy() for k, v in res.signals.items()}
+            res.meta["signals_kept"] = "last"
+        return res
+    return _run_rk4(cl, q0, dq0, x0, opts, layout, log_every, meta, progress, acc,
+                    keep_signals)
+
+
+def _is_inf(v) -> bool:
+    return isinstance(v, (float, np.floating)) and v == math.inf
+
+
+def _windows(name, windows) -> list:
+    """``[(name, t0, t1), ...]`` checked: names unique strings, ``0 <= t0 <= t1`` [s]."""
+    if isinstance(windows, (str, bytes)) or not hasattr(windows, "__iter__"):
+        raise ValidationError(name, "a sequence of (name, t0, t1)", windows)
+    out = []
+    for i, w in enumerate(windows):
+        if not isinstance(w, (tuple, list)) or len(w) != 3 or not isinstance(w[0], str):
+            raise ValidationError(f"{name}[{i}]", "(name, t0, t1) with a string name", w)
+        t0 = V.scalar(f"{name}[{i}].t0", w[1], nonneg=True)
+        t1 = math.inf if _is_inf(w[2]) else V.scalar(f"{name}[{i}].t1", w[2])
+        if t1 < t0:
+            raise ValidationError(f"{name}[{i}]", "0 <= t0 <= t1 [s]", w)
+        out.append((w[0], t0, t1))
+    names = [w[0] for w in out]
+    if len(set(names)) != len(names):
+        raise ValidationError(name, "unique window names", names)
+    return out
 
 
 def _plain(v):
@@ -439,24 +490,54 @@ def _plain(v):
 
 def _new_log(layout, n_rows, sched, log_every):
     off = np.array([layout.offset(f.name) for f in FIELDS[1:]], dtype=np.int64)
-    return LogRec(np.zeros((n_rows, layout.width)), off, log_every, sched)
+    return LogRec(np.empty((n_rows, layout.width)), off, log_every, sched,
+                  np.zeros(1, dtype=np.int64))
 
 
-def _run_rk4(cl: ClosedLoop, q0, dq0, x0, O, layout, log_every, meta, progress):
+def _run_rk4(cl: ClosedLoop, q0, dq0, x0, O, layout, log_every, meta, progress, acc=None,
+             keep_signals=True, buffer_rows=None):
     P, Cm, ctl, ga, gb, S, cs = cl.workspace(q0, dq0, x0)
-    L = _new_log(layout, O.n_steps // log_every + 1, cl.T.has_sched, log_every)
+    n_total_rows = O.n_steps // log_every + 1
+    ring = not keep_signals
+    if ring:
+        # a buffer reused chunk by chunk: each chunk's rows are folded into the window
+        # metrics, and only the last row is kept
+        B = int(buffer_rows or STREAM_BUFFER_ROWS)
+        L = _new_log(layout, max(2, min(B, n_total_rows)), cl.T.has_sched, log_every)
+    else:
+        L = _new_log(layout, n_total_rows, cl.T.has_sched, log_every)
+    cap = L.rows.shape[0]
     total = O.n_steps + 1
     k, chunk = 0, 2048
     status = E.OK
     interrupted = False
+    folded = 0
+
+    def fold():
+        # rows [L.base, S.n_rows) sit at the start of the buffer
+        nonlocal folded
+        m = int(S.n_rows[0]) - folded
+        if acc is not None and m > 0:
+            acc.update(layout.views(L.rows[folded - int(L.base[0]):][:m], 1.0), m)
+        folded += m
+
     if progress is not None:
         progress(0, O.n_steps)
     try:
         while k < total:
             k1 = min(total, k + chunk)
+            if ring:
+                if k > 0:
+                    # the last row stays in the buffer's first row (the result's sample)
+                    last = int(S.n_rows[0]) - 1 - int(L.base[0])
+                    L.rows[0] = L.rows[last]
+                    L.base[0] = int(S.n_rows[0]) - 1
+                # rows of steps k .. k1-1 are k // every .. (k1-1) // every
+                k1 = min(k1, (int(L.base[0]) + cap) * log_every)
             t0 = time.perf_counter()
             status = E.run(P, Cm, ctl, cl.T, ga, gb, S, cl.chain_consts, cs, L, O, k, k1)
             el = time.perf_counter() - t0
+            fold()
             if status != E.OK:
                 break
             k = k1
@@ -466,9 +547,22 @@ def _run_rk4(cl: ClosedLoop, q0, dq0, x0, O, layout, log_every, meta, progress):
             chunk = int(min(max(chunk * 0.1 / max(el, 1e-6), 256), 1 << 22))
     except KeyboardInterrupt:
         interrupted = True
+        fold()
     n_kept = int(S.n_rows[0])
-    res = SimulationResult(layout.views(L.rows[:n_kept], O.dt * log_every), meta=meta)
+    if ring:
+        start = max(n_kept - 1, 0)
+        rows = L.rows[start - int(L.base[0]):n_kept - int(L.base[0])]
+        sig = layout.views(rows.copy(), O.dt * log_every)
+        sig["t"] = (start + np.arange(rows.shape[0])) * (O.dt * log_every)
+        meta["signals_kept"] = "last"
+    else:
+        sig = layout.views(L.rows[:n_kept], O.dt * log_every)
+        if acc is not None and folded < n_kept:
+            acc.update(sig, n_kept)  # not reached: every chunk is folded
+    res = SimulationResult(sig, meta=meta)
     res.meta["chain_counters"] = counters_dict(cs.counts, cl.chain)
+    if acc is not None:
+        res.meta["window_metrics"] = acc.result()
     if interrupted:
         res.status = "interrupted"
         t = (n_kept - 1) * log_every * O.dt if n_kept else 0.0

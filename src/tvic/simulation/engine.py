@@ -200,7 +200,9 @@ def _log(P, Cm, ctl, g, S, L, row, q, dq, x):
     rho = g.rho if L.sched else P.rho
     D.diag(ctl.consts, ctl.work, Cm.data, Cm.work, q, dq, g.ref, x, S.Mp, rho,
                 S.diag)
-    write_row(L, row, q, dq, g.ref, S.tau_cmd, S.tau_app, g.te, x, S.diag, g.Kf, n)
+    # the buffer holds rows base, base + 1, ... (a chunk's rows when the driver folds
+    # each chunk into window metrics and reuses the buffer)
+    write_row(L, row - L.base[0], q, dq, g.ref, S.tau_cmd, S.tau_app, g.te, x, S.diag, g.Kf, n)
     S.n_rows[0] = row + 1
 
 

@@ -2,9 +2,9 @@ r"""Batched runs of a sweep: threads over scenarios through the one compiled eng
 
 The compiled loop releases the GIL (docs/engine.md), so runs in several threads proceed in
 parallel; each thread builds its run (the scenario loader, then :func:`tvic.simulation.
-simulate`, the public path), runs it, and reduces its log to the metrics in a compiled pass
-(:mod:`tvic.sweep.metrics`) before the next. Only the metrics leave the thread, plus the
-signals of the runs marked ``keep``.
+simulate`, the public path) and runs it with its windows' metrics accumulated as it proceeds
+(:mod:`tvic.simulation.streaming`), the log a buffer reused chunk by chunk unless the run is
+marked ``keep``. Only the metrics leave the thread, plus the signals of the kept runs.
 
 :func:`run_batch` runs a list of :class:`~tvic.sweep.spec.RunSpec` and returns their
 :class:`RunRecord`; it is the unit of work of every backend (the thread pool of
@@ -24,7 +24,6 @@ from pathlib import Path
 import numpy as np
 
 from ..metrics import jsonable
-from .metrics import window_metrics_all
 
 __all__ = ["RunRecord", "run_one", "run_batch"]
 
@@ -105,9 +104,11 @@ def run_one(run, base_dir, stop: threading.Event | None = None) -> RunRecord:
             if stop is not None and stop.is_set():
                 raise KeyboardInterrupt
 
+        # metrics accumulated along the run; the log is kept only for runs marked keep
         res = simulate(sc.plant, ctrl, sc.task, sc.load, q0=sc.q0, dq0=sc.dq0,
                        rho0=sc.rho0.get(run.controller), plant_params=sc.plant_params,
-                       progress=progress, **{k: v for k, v in sc.sim.items() if v is not None})
+                       progress=progress, windows=sc.windows, keep_signals=bool(run.keep),
+                       **{k: v for k, v in sc.sim.items() if v is not None})
     except (ValueError, TypeError, ArithmeticError) as exc:
         rec.status, rec.message = "error", f"{type(exc).__name__}: {exc}"
         rec.wall = time.perf_counter() - t0
@@ -115,7 +116,7 @@ def run_one(run, base_dir, stop: threading.Event | None = None) -> RunRecord:
     rec.status, rec.message = res.status, res.message
     rec.n_steps = int(res.meta.get("n_steps", 0))
     if res.signals["t"].size:
-        rec.metrics = window_metrics_all(res, sc.windows)
+        rec.metrics = res.meta["window_metrics"]
         rec.final_rho_hat = jsonable(res.signals["rho_hat"][-1]) \
             if res.signals["rho_hat"].size else []
     if run.keep:

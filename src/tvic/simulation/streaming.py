@@ -1,0 +1,178 @@
+r"""Window metrics accumulated as a run proceeds: constant memory, whatever the horizon.
+
+The metric set of :func:`tvic.metrics.window_metrics` (its names and units), per joint over
+the logged samples ``t_k = k h`` (``h = dt * log_every``) of each closed window
+``[t0, t1]``, ``k0 = ceil(t0/h - 1e-9)``, ``k1 = floor(t1/h + 1e-9)``:
+
+.. math::
+
+    \mathrm{rmse}_e = \sqrt{\tfrac{1}{N}\textstyle\sum_k e_k^2},\quad
+    \mathrm{peak}_e = \max_k |e_k|,\quad
+    \mathrm{rmse}_\tau = \sqrt{\tfrac{1}{N}\textstyle\sum_k \tau_{a,k}^2},\quad
+    \overline{\tau} = \tfrac{1}{N}\textstyle\sum_k \tau_{a,k},\quad
+    \mathrm{peak}_\tau = \max_k |\tau_{a,k}|,
+
+``min_kd_eig`` = the smallest logged eigenvalue of sym(K_D) (NaN when one is not finite),
+``max_V_rise`` = the largest ``V_{k+1} - V_k`` over steps with ``tau_e = 0`` at both ends and
+no breakpoint in ``[t_k, t_{k+1}]`` (NaN when there is none).
+
+:class:`WindowAccumulator` holds the running sums of every window; :meth:`~WindowAccumulator.
+update` folds a block of consecutive log rows into them in one compiled pass (no GIL), in
+sample order, so the result does not depend on how the run was cut into blocks: the engine's
+driver (:func:`tvic.simulation.simulate` with ``windows=``) folds each chunk of the run into
+it and reuses the chunk's log buffer, and :func:`tvic.sweep.metrics.window_metrics_all`
+folds a whole log in one block. The sums run in the order of the samples, so both give the
+same numbers bit for bit.
+"""
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from ..metrics import jsonable
+
+__all__ = ["WindowAccumulator", "window_bounds"]
+
+
+def window_bounds(windows, dt: float, log_every: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """First and last logged sample index of each closed window ``(name, t0, t1)`` [s]."""
+    h = dt * log_every
+    k0 = [int(math.ceil(t0 / h - 1e-9)) if math.isfinite(t0) else 0 for _, t0, _ in windows]
+    k1 = [int(math.floor(t1 / h + 1e-9)) if math.isfinite(t1) else 2**62 for _, _, t1 in windows]
+    return (np.maximum(np.array(k0, dtype=np.int64), 0), np.array(k1, dtype=np.int64))
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def _fold(row0, h, e, tau, te, V, kd, bps, k0s, k1s, F, B, prev_te, prev):
+    """Fold rows ``row0 ..`` (arrays time-first) into the sums.
+
+    ``F`` (7, n_windows, n): sum e^2, peak |e|, sum tau^2, sum tau, peak |tau|, NaN in e,
+    NaN in tau. ``B`` (5, n_windows): count, min kd, kd all finite, best V rise, found.
+    ``prev`` (3,): previous row's V, its time, whether there is one; ``prev_te`` (n,) its
+    tau_e."""
+    n_rows, n = e.shape
+    nw = k0s.shape[0]
+    for r in range(n_rows):
+        k = row0 + r
+        t = k * h
+        quiet = prev[2] > 0.0
+        if quiet:
+            for j in range(n):
+                if te[r, j] != 0.0 or prev_te[j] != 0.0:
+                    quiet = False
+                    break
+        if quiet:
+            for b in bps:
+                if prev[1] <= b + 1e-12 and t >= b - 1e-12:
+                    quiet = False
+                    break
+        d = V[r] - prev[0]
+        for w in range(nw):
+            if k < k0s[w] or k > k1s[w]:
+                continue
+            B[0, w] += 1.0
+            for j in range(n):
+                x = e[r, j]
+                y = tau[r, j]
+                F[0, w, j] += x * x
+                F[2, w, j] += y * y
+                F[3, w, j] += y
+                if x != x:
+                    F[5, w, j] = 1.0
+                elif abs(x) > F[1, w, j]:
+                    F[1, w, j] = abs(x)
+                if y != y:
+                    F[6, w, j] = 1.0
+                elif abs(y) > F[4, w, j]:
+                    F[4, w, j] = abs(y)
+            if not np.isfinite(kd[r]):
+                B[2, w] = 0.0
+            elif kd[r] < B[1, w]:
+                B[1, w] = kd[r]
+            # the step (k - 1, k) counts when both ends are in the window
+            if quiet and k - 1 >= k0s[w]:
+                if B[4, w] == 0.0:
+                    B[3, w] = d
+                    B[4, w] = 1.0
+                elif d != d:
+                    if B[3, w] == B[3, w]:
+                        B[3, w] = d
+                elif d > B[3, w]:
+                    B[3, w] = d
+        prev[0] = V[r]
+        prev[1] = t
+        prev[2] = 1.0
+        for j in range(n):
+            prev_te[j] = te[r, j]
+
+
+class WindowAccumulator:
+    """Running window metrics of one run (see the module docstring).
+
+    Parameters
+    ----------
+    windows : sequence of (name, t0, t1)
+        Closed windows [s]; ``t1 = inf`` means to the end.
+    n_dof : int
+        Joints.
+    dt : float
+        Integration step [s].
+    log_every : int
+        Logged every k-th step (the samples are ``t_k = k dt log_every``).
+    breakpoints : sequence of float
+        Times [s] where the task or the load jumps (steps across them are left out of
+        ``max_V_rise``).
+    """
+
+    def __init__(self, windows, n_dof: int, dt: float, log_every: int = 1, breakpoints=()):
+        self.names = [str(w[0]) for w in windows]
+        nw = len(self.names)
+        self.h = float(dt) * int(log_every)
+        self.k0, self.k1 = window_bounds(windows, dt, log_every)
+        self.bps = np.asarray(breakpoints, dtype=float).reshape(-1)
+        self.F = np.zeros((7, nw, n_dof))
+        self.F[1] = -np.inf
+        self.F[4] = -np.inf
+        self.B = np.zeros((5, nw))
+        self.B[1] = np.inf
+        self.B[2] = 1.0
+        self.prev_te = np.zeros(n_dof)
+        self.prev = np.zeros(3)
+        self.next_row = 0
+
+    def update(self, signals: dict, n_rows: int | None = None) -> None:
+        """Fold the first ``n_rows`` rows of ``signals`` (time-first arrays ``e``, ``tau_a``,
+        ``tau_e``, ``V``, ``kd_min_eig``), the samples following those already folded."""
+        e = signals["e"]
+        m = e.shape[0] if n_rows is None else int(n_rows)
+        if m <= 0:
+            return
+        _fold(self.next_row, self.h, e[:m], signals["tau_a"][:m], signals["tau_e"][:m],
+              signals["V"][:m], signals["kd_min_eig"][:m], self.bps, self.k0, self.k1,
+              self.F, self.B, self.prev_te, self.prev)
+        self.next_row += m
+
+    def result(self) -> dict:
+        """``{window name: metrics}``, the dicts of :func:`tvic.metrics.window_metrics`
+        (JSON-ready: lists per joint, non-finite values as None)."""
+        F, B = self.F, self.B
+        out = {}
+        for w, name in enumerate(self.names):
+            cnt = int(B[0, w])
+            if cnt == 0:
+                nan = [None] * F.shape[2]
+                out[name] = {"n_samples": 0, "rmse_e": nan, "peak_e": nan, "rmse_tau": nan,
+                             "mean_tau": nan, "peak_tau": nan, "min_kd_eig": None,
+                             "max_V_rise": None}
+                continue
+            peak_e = np.where(F[5, w] > 0, np.nan, F[1, w])
+            peak_t = np.where(F[6, w] > 0, np.nan, F[4, w])
+            out[name] = {
+                "n_samples": cnt, "rmse_e": jsonable(np.sqrt(F[0, w] / cnt)),
+                "peak_e": jsonable(peak_e), "rmse_tau": jsonable(np.sqrt(F[2, w] / cnt)),
+                "mean_tau": jsonable(F[3, w] / cnt), "peak_tau": jsonable(peak_t),
+                "min_kd_eig": jsonable(float(B[1, w]) if B[2, w] > 0 else math.nan),
+                "max_V_rise": jsonable(float(B[3, w]) if B[4, w] > 0 else math.nan)}
+        return out
