@@ -314,3 +314,77 @@ def sym_min_eig(A, S):
             lam = S[i, i]
     return lam
 
+
+
+@inline_kernel
+def sym_eig4_into(A, lam, Q, S):
+    r"""Eigen-decomposition of a symmetric 4 x 4 matrix (cyclic Jacobi, allocation-free).
+
+    ``A = Q diag(lam) Q^T`` with ``Q`` orthogonal (its columns the eigenvectors) and
+    ``lam`` in ascending order. Only the symmetric part ``(A + A^T)/2`` is used; ``S``
+    (4, 4) is scratch. Each sweep applies the rotation that zeroes ``S[p, q]`` for every
+    pair ``p < q`` (Golub and Van Loan, *Matrix Computations*, 8.5); the sweeps stop when
+    the off-diagonal Frobenius norm is below ``1e-15`` times the matrix's (quadratic
+    convergence: a handful of sweeps), at most 50.
+
+    Parameters
+    ----------
+    A : ndarray, shape (4, 4)
+    lam : ndarray, shape (4,)   (output)
+    Q : ndarray, shape (4, 4)   (output)
+    S : ndarray, shape (4, 4)   (scratch)
+    """
+    n = 4
+    fro = 0.0
+    for i in range(n):
+        for j in range(n):
+            v = 0.5 * (A[i, j] + A[j, i])
+            S[i, j] = v
+            fro += v * v
+            Q[i, j] = 1.0 if i == j else 0.0
+    tol = 1e-30 * fro
+    for sweep in range(50):
+        off = 0.0
+        for i in range(n):
+            for j in range(i + 1, n):
+                off += S[i, j] * S[i, j]
+        if off <= tol or off == 0.0:
+            break
+        for p_ in range(n - 1):
+            for q_ in range(p_ + 1, n):
+                apq = S[p_, q_]
+                if apq == 0.0:
+                    continue
+                theta = (S[q_, q_] - S[p_, p_]) / (2.0 * apq)
+                t = (1.0 if theta >= 0 else -1.0) / (abs(theta) + np.sqrt(theta * theta + 1.0))
+                c = 1.0 / np.sqrt(t * t + 1.0)
+                sn = t * c
+                for k in range(n):
+                    skp = S[k, p_]
+                    skq = S[k, q_]
+                    S[k, p_] = c * skp - sn * skq
+                    S[k, q_] = sn * skp + c * skq
+                for k in range(n):
+                    spk = S[p_, k]
+                    sqk = S[q_, k]
+                    S[p_, k] = c * spk - sn * sqk
+                    S[q_, k] = sn * spk + c * sqk
+                for k in range(n):
+                    qkp = Q[k, p_]
+                    qkq = Q[k, q_]
+                    Q[k, p_] = c * qkp - sn * qkq
+                    Q[k, q_] = sn * qkp + c * qkq
+    for i in range(n):
+        lam[i] = S[i, i]
+    # ascending order (insertion sort of the eigenvalues with their columns)
+    for i in range(1, n):
+        j = i
+        while j > 0 and lam[j - 1] > lam[j]:
+            tmp = lam[j - 1]
+            lam[j - 1] = lam[j]
+            lam[j] = tmp
+            for k in range(n):
+                tmp = Q[k, j - 1]
+                Q[k, j - 1] = Q[k, j]
+                Q[k, j] = tmp
+            j -= 1
