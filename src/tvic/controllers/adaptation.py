@@ -17,7 +17,14 @@ order:
 4. projection onto a box :math:`\{\rho: l \le \rho \le u\}` (Ioannou and Sun 8.5.3,
    (8.5.39)): a component of :math:`g` that points out of the box at a face the estimate
    has reached is set to zero; the law uses the clipped estimate
-   :math:`\mathrm{clip}(\hat\rho, l, u)` in the torque and in the gains.
+   :math:`\mathrm{clip}(\hat\rho, l, u)` in the torque and in the gains;
+   or projection onto the physically consistent set
+   :math:`S_\epsilon = \{\rho: J_i(\pi_i) \succeq \epsilon 1\ \forall i\}` of a URDF
+   robot (every body's 4 x 4 pseudo-inertia, Wensing, Kim and Slotine 2017): the law uses
+   the body-wise eigenvalue clip :math:`P(\hat\rho)` and the update is projected onto the
+   tangent cone of :math:`S_\epsilon` (and, with ``step``, capped so that the integrator's
+   state stays in it), in the metric of a block Gamma ``Gamma_i = c_i G``
+   (:meth:`Adaptation.physical_gamma`) in which the clip is the Gamma-metric projection.
 
 The effect of each on Theorem 1's guarantee is stated in docs/robustness.md. The options
 are fields of one constants record (:class:`tvic.controllers.mrac.MRACConsts`), so the
@@ -35,14 +42,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import _validate as V
-from .._nb import inline_kernel
+from .._nb import inline_kernel, sym_eig4_into
 from ..errors import ValidationError
 
 __all__ = ["Adaptation", "SoftStart", "project_pseudo_inertia", "pseudo_inertia",
-           "from_pseudo_inertia", "excitation", "PROJECTIONS"]
+           "from_pseudo_inertia", "excitation", "PROJECTIONS", "pseudo_inertia_map",
+           "physical_gram", "check_physical_gamma"]
 
 #: Projection kinds (the code in the constants record).
-PROJECTIONS = {"none": 0, "box": 1}
+PROJECTIONS = {"none": 0, "box": 1, "physical": 2}
 
 
 @dataclass(frozen=True)
@@ -51,11 +59,15 @@ class Adaptation:
 
     Parameters
     ----------
-    projection : {"none", "box"}
-        Keep the estimate in the box ``lower <= rho_hat <= upper`` (needs a diagonal
-        Gamma: the projection (8.5.39) of Ioannou and Sun is orthogonal in the metric
-        Gamma, and for a box that metric must be diagonal for the clip to be that
-        projection).
+    projection : {"none", "box", "physical"}
+        ``"box"``: keep the estimate in the box ``lower <= rho_hat <= upper`` (needs a
+        diagonal Gamma: the projection (8.5.39) of Ioannou and Sun is orthogonal in the
+        metric Gamma, and for a box that metric must be diagonal for the clip to be that
+        projection). ``"physical"`` (models with ten parameters per body, Pinocchio's order,
+        e.g. :class:`~tvic.models.pinocchio_model.PinocchioModel`): keep every body's
+        pseudo-inertia ``J_i(rho_hat) >= eps I`` (needs the block Gamma of
+        :meth:`physical_gamma`, ``Gamma_i = c_i G``, in whose metric the eigenvalue clip is
+        the projection).
     lower, upper : array, shape (p,)
         The box [model units]; ``lower < upper``. Required with ``projection="box"``.
     sigma : float
@@ -75,7 +87,12 @@ class Adaptation:
         integrator's state in the box exactly after every forward-Euler step of length
         <= h and every RK4 step of length <= h (docs/robustness.md). 0 (default): only the
         continuous-time projection, whose discretisation may leave the box by up to one
-        step of the update.
+        step of the update. With ``"physical"`` the cap is
+        ``rho_hat' <- (P(rho_hat + h rho_hat') - rho_hat) / h`` (P the eigenvalue clip),
+        which keeps the state in the set after the same steps (docs/robustness.md).
+    eps : float
+        With ``"physical"``: the floor on every eigenvalue of every body's pseudo-inertia
+        [kg, kg m, kg m^2: J mixes the units of m, m c and the second moments], > 0.
     """
 
     projection: str = "none"
@@ -86,6 +103,7 @@ class Adaptation:
     dead_zone: float = 0.0
     center: object = None
     step: float = 0.0
+    eps: float = 1e-6
 
     def __post_init__(self):
         if self.projection not in PROJECTIONS:
@@ -94,6 +112,7 @@ class Adaptation:
         for f in ("sigma", "e_mod", "dead_zone", "step"):
             object.__setattr__(self, f, V.scalar(f"adaptation.{f}", getattr(self, f),
                                                  nonneg=True))
+        object.__setattr__(self, "eps", V.scalar("adaptation.eps", self.eps, positive=True))
         if self.projection == "box":
             if self.lower is None or self.upper is None:
                 raise ValidationError("adaptation.lower/upper", "both bounds of the box",
@@ -136,6 +155,66 @@ class Adaptation:
             raise ValidationError("adaptation.center", f"{p} numbers", c.shape)
         return kind, np.ascontiguousarray(lo, float), np.ascontiguousarray(hi, float), \
             np.ascontiguousarray(c, float)
+
+    def physical_arrays(self, p: int):
+        """``(n_bodies, jmap, jinv, eps)`` for the constants record: the linear map
+        ``pi_i -> J_i`` as ten 4 x 4 matrices ``jmap[k]`` (``J = sum_k pi_k jmap[k]``) and
+        its inverse on symmetric matrices (``pi_k = <jinv[k], J>_F``); zeros and 0 bodies
+        without the physical projection."""
+        if self.projection != "physical":
+            z = np.zeros((10, 4, 4))
+            return 0, z, z.copy(), float(self.eps)
+        if p % 10:
+            raise ValidationError("adaptation.projection", "'physical' only for models with "
+                                  "ten parameters per body", f"{p} parameters")
+        A, B = pseudo_inertia_map()
+        jmap = np.ascontiguousarray(A.T.reshape(10, 4, 4))
+        jinv = np.ascontiguousarray(B.reshape(10, 4, 4))
+        return p // 10, jmap, jinv, float(self.eps)
+
+    @staticmethod
+    def physical_gamma(model_or_bodies, c=1.0) -> np.ndarray:
+        r"""The block adaptation weight ``Gamma = blockdiag(c_1 G, ..., c_N G)`` for the
+        physical projection.
+
+        ``G`` (:func:`physical_gram`) is the Gram matrix of the linear map
+        ``pi_i -> J_i(pi_i)`` in the Frobenius inner product,
+        ``pi^T G pi' = <J(pi), J(pi')>_F``; in this metric the nearest point of
+        ``{J_i >= eps I}`` is the eigenvalue clip of ``J_i`` (Higham 1988).
+
+        Parameters
+        ----------
+        model_or_bodies : ManipulatorModel or int
+            A model with ten parameters per body (its ``n_params / 10`` bodies), or the
+            number of bodies N.
+        c : float or array, shape (N,)
+            Per-body gains ``c_i > 0`` [Gamma's units per unit of G].
+
+        Returns
+        -------
+        ndarray, shape (10 N, 10 N)
+        """
+        if isinstance(model_or_bodies, (int, np.integer)) and not isinstance(model_or_bodies,
+                                                                               bool):
+            nb = int(model_or_bodies)
+        else:
+            p = getattr(model_or_bodies, "n_params", None)
+            if not isinstance(p, (int, np.integer)) or p % 10:
+                raise ValidationError("model", "a model with ten parameters per body, or a "
+                                      "body count", model_or_bodies)
+            nb = int(p) // 10
+        if nb < 1:
+            raise ValidationError("model", "at least one body", nb)
+        c = np.atleast_1d(V.array("c", c))
+        if c.size == 1:
+            c = np.full(nb, float(c[0]))
+        if c.shape != (nb,) or not np.all(c > 0):
+            raise ValidationError("c", f"a number or {nb} numbers, all > 0", c)
+        G = physical_gram()
+        Gam = np.zeros((10 * nb, 10 * nb))
+        for i in range(nb):
+            Gam[10 * i:10 * i + 10, 10 * i:10 * i + 10] = c[i] * G
+        return Gam
 
     @staticmethod
     def dead_zone_from_noise(q_std, dq_std, lambda_max: float, k: float = 3.0) -> float:
@@ -293,6 +372,199 @@ def project_pseudo_inertia(pi, eps: float = 1e-6) -> np.ndarray:
     lam, Q = np.linalg.eigh(J)
     Jp = (Q * np.maximum(lam, eps)) @ Q.T
     return from_pseudo_inertia(Jp)
+
+
+def pseudo_inertia_map():
+    r"""The linear map ``pi -> J(pi)`` of :func:`pseudo_inertia` as matrices.
+
+    Returns
+    -------
+    A : ndarray, shape (16, 10)
+        ``vec(J(pi)) = A pi`` (row-major ``vec``).
+    B : ndarray, shape (10, 16)
+        Its left inverse ``(A^T A)^{-1} A^T``: ``pi = B vec(J)`` for every symmetric ``J``
+        (the map is one-to-one between R^10 and the symmetric 4 x 4 matrices, so ``B``
+        inverts it there).
+    """
+    A = np.empty((16, 10))
+    for k in range(10):
+        e = np.zeros(10)
+        e[k] = 1.0
+        A[:, k] = pseudo_inertia(e).ravel()
+    B = np.linalg.solve(A.T @ A, A.T)
+    return A, B
+
+
+def physical_gram() -> np.ndarray:
+    r"""``G = A^T A``, shape (10, 10): the Gram matrix of ``pi -> J(pi)`` in the Frobenius
+    inner product, ``pi^T G pi' = <J(pi), J(pi')>_F`` (A of :func:`pseudo_inertia_map`)."""
+    A, _ = pseudo_inertia_map()
+    return A.T @ A
+
+
+def check_physical_gamma(Gamma, n_bodies: int, rtol: float = 1e-9) -> np.ndarray:
+    """Check that ``Gamma`` is ``blockdiag(c_1 G, ..., c_N G)`` with every ``c_i > 0``
+    (:meth:`Adaptation.physical_gamma`), the structure under which the body-wise eigenvalue
+    clip is the Gamma-metric projection; returns the ``c_i``.
+
+    Raises
+    ------
+    ValidationError
+        Naming ``Gamma``, when an off-diagonal block is non-zero or a diagonal block is not
+        a positive multiple of ``G`` (relative tolerance ``rtol`` in the Frobenius norm).
+    """
+    G = physical_gram()
+    Gam = np.asarray(Gamma, float)
+    p = 10 * int(n_bodies)
+    if Gam.shape != (p, p):
+        raise ValidationError("Gamma", f"a ({p}, {p}) block matrix", Gam.shape)
+    scale = np.linalg.norm(Gam)
+    off = Gam.copy()
+    c = np.empty(n_bodies)
+    gg = float(np.sum(G * G))
+    for i in range(n_bodies):
+        blk = Gam[10 * i:10 * i + 10, 10 * i:10 * i + 10]
+        c[i] = float(np.sum(blk * G)) / gg
+        if not (c[i] > 0) or np.linalg.norm(blk - c[i] * G) > rtol * np.linalg.norm(blk):
+            raise ValidationError(
+                "Gamma", "blockdiag(c_1 G, ..., c_N G), c_i > 0, G the Gram matrix of the "
+                "pseudo-inertia map (Adaptation.physical_gamma), with the physical projection",
+                f"body {i}'s block is not a positive multiple of G")
+        off[10 * i:10 * i + 10, 10 * i:10 * i + 10] = 0.0
+    if np.linalg.norm(off) > rtol * scale:
+        raise ValidationError(
+            "Gamma", "a block-diagonal Gamma (no coupling between bodies) with the physical "
+            "projection (Adaptation.physical_gamma)", "non-zero blocks between bodies")
+    return c
+
+
+# --- the physical projection in the compiled step ----------------------------------------
+
+@inline_kernel
+def _body_matrix(x, off, jmap, J):
+    """``J = sum_k x[off + k] jmap[k]`` (one body's pseudo-inertia)."""
+    for i in range(4):
+        for j in range(4):
+            acc = 0.0
+            for k in range(10):
+                acc += x[off + k] * jmap[k, i, j]
+            J[i, j] = acc
+
+
+@inline_kernel
+def _body_params(J, jinv, off, out):
+    """``out[off + k] = <jinv[k], J>_F`` (the inverse map)."""
+    for k in range(10):
+        acc = 0.0
+        for i in range(4):
+            for j in range(4):
+                acc += jinv[k, i, j] * J[i, j]
+        out[off + k] = acc
+
+
+@inline_kernel
+def _floor_pd(J, eps, L):
+    """True when ``J - eps I`` is positive definite (a Cholesky attempt on ``L``)."""
+    for i in range(4):
+        for j in range(i + 1):
+            acc = J[i, j] - (eps if i == j else 0.0)
+            for k in range(j):
+                acc -= L[i, k] * L[j, k]
+            if i == j:
+                if not acc > 0.0:
+                    return False
+                L[i, i] = np.sqrt(acc)
+            else:
+                L[i, j] = acc / L[j, j]
+    return True
+
+
+@inline_kernel
+def _clip_eigs(J, eps, lam, Q, S):
+    """``J <- Q diag(max(lam, eps)) Q^T`` in place (Higham 1988)."""
+    sym_eig4_into(J, lam, Q, S)
+    for k in range(4):
+        if lam[k] < eps:
+            lam[k] = eps
+    for i in range(4):
+        for j in range(4):
+            acc = 0.0
+            for k in range(4):
+                acc += Q[i, k] * lam[k] * Q[j, k]
+            J[i, j] = acc
+
+
+@inline_kernel
+def project_bodies_into(x, nbody, jmap, jinv, eps, out, pj):
+    r"""``out = P(x)``: every body's pseudo-inertia with its eigenvalues clipped at ``eps``
+    (the Frobenius-nearest point of ``{J >= eps I}``, body by body); a body whose
+    ``J - eps I`` is already positive definite is copied unchanged. ``pj`` (5, 4, 4) is
+    scratch; ``x`` and ``out`` may not alias."""
+    J, Q, S, L = pj[0], pj[1], pj[2], pj[3]
+    lam = pj[4, 0]
+    for k in range(x.shape[0]):
+        out[k] = x[k]
+    for b in range(nbody):
+        off = 10 * b
+        _body_matrix(x, off, jmap, J)
+        if _floor_pd(J, eps, L):
+            continue
+        _clip_eigs(J, eps, lam, Q, S)
+        _body_params(J, jinv, off, out)
+
+
+@inline_kernel
+def physical_update(nbody, jmap, jinv, eps, hstep, x, g, pj):
+    r"""Project the update ``g`` (in place) for the physical set
+    :math:`S_\epsilon = \{J_i \succeq \epsilon 1\}`.
+
+    1. Tangent cone (continuous-time projection, Ioannou and Sun 8.5.3): for each body
+       whose ``J_i(x)`` has an eigenvalue ``lambda_k <= eps`` (eigenvector ``v_k``) and
+       whose update ``D = J_i(g_i)`` decreases it (``v_k^T D v_k < 0``), remove that
+       component: ``D <- D - (v_k^T D v_k) v_k v_k^T``; the normals ``v_k v_k^T`` are
+       Frobenius-orthonormal, so the corrections are independent.
+    2. With ``hstep = h > 0``: ``g_i <- (P(x_i + h g_i) - x_i) / h`` (P the eigenvalue clip),
+       skipped when ``J_i(x_i + h g_i) - eps I`` is positive definite.
+
+    ``pj`` (5, 4, 4) is scratch.
+    """
+    J, Q, S, L, D = pj[0], pj[1], pj[2], pj[3], pj[4]
+    for b in range(nbody):
+        off = 10 * b
+        _body_matrix(x, off, jmap, J)
+        if not _floor_pd(J, eps * (1.0 + 1e-9), L):
+            _body_matrix(g, off, jmap, D)
+            # eigen-decomposition of J(x) into Q, eigenvalues on S's diagonal afterwards
+            lam0 = L[0]
+            sym_eig4_into(J, lam0, Q, S)
+            changed = False
+            for k in range(4):
+                if lam0[k] <= eps * (1.0 + 1e-9):
+                    d = 0.0
+                    for i in range(4):
+                        for j in range(4):
+                            d += Q[i, k] * D[i, j] * Q[j, k]
+                    if d < 0.0:
+                        changed = True
+                        for i in range(4):
+                            for j in range(4):
+                                D[i, j] -= d * Q[i, k] * Q[j, k]
+            if changed:
+                _body_params(D, jinv, off, g)
+        if hstep > 0.0:
+            # J(x + h g) by linearity
+            for i in range(4):
+                for j in range(4):
+                    acc = 0.0
+                    for k in range(10):
+                        acc += (x[off + k] + hstep * g[off + k]) * jmap[k, i, j]
+                    J[i, j] = acc
+            if not _floor_pd(J, eps, L):
+                lam = L[0]
+                _clip_eigs(J, eps, lam, Q, S)
+                _body_params(J, jinv, off, g)
+                for k in range(10):
+                    g[off + k] = (g[off + k] - x[off + k]) / hstep
 
 
 # --- persistence of excitation -----------------------------------------------------------

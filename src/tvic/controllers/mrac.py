@@ -62,7 +62,7 @@ class MRACConsts(NamedTuple):
     floor: float            #: smallest eigenvalue enforced on M(q; rho_hat) [kg m^2]
     # robust options (tvic.controllers.adaptation); fields of one record type, so every
     # combination runs the same compiled loop
-    proj: int               #: projection kind (0 none, 1 box)
+    proj: int               #: projection kind (0 none, 1 box, 2 physical)
     lo: np.ndarray          #: box lower bounds, (p,) (-inf without projection)
     hi: np.ndarray          #: box upper bounds, (p,) (+inf without projection)
     sigma: float            #: sigma-modification leakage
@@ -71,19 +71,25 @@ class MRACConsts(NamedTuple):
     center: np.ndarray      #: point of the leakage, (p,)
     hstep: float            #: update step of the box's discrete cap [s] (0: none)
     ramp: float             #: soft-start duration [s] (0: off)
+    nbody: int              #: bodies of the physical projection (0 without it)
+    jmap: np.ndarray        #: the map pi_i -> J_i as ten 4 x 4 matrices, (10, 4, 4)
+    jinv: np.ndarray        #: its inverse on symmetric matrices, (10, 4, 4)
+    peps: float             #: floor on the pseudo-inertias' eigenvalues
 
 
 class MRACWork(NamedTuple):
     """Scratch of the MRAC step, packed in few arrays (a call then passes five array
     descriptors instead of eighteen): ``mat`` holds Mg, Cg, M^-1, K_D, a symmetric-part
     scratch and D; ``vec`` holds two temporaries, e, de, q_r', q_r'' and s; ``pv`` the
-    p-vectors Y^T s, rho~ and a temporary."""
+    p-vectors Y^T s, rho~, a temporary and the projected estimate; ``pj`` the 4 x 4
+    scratch of the physical projection."""
 
     mat: np.ndarray   #: (6, n, n)
     vec: np.ndarray   #: (7, n)
-    pv: np.ndarray    #: (3, p)
+    pv: np.ndarray    #: (4, p)
     Y: np.ndarray     #: (n, p)
     work: np.ndarray  #: (n, 2n)
+    pj: np.ndarray    #: (5, 4, 4)
 
 
 @inline_kernel
@@ -104,6 +110,9 @@ def _step(c, w, md, mw, t, q, dq, ref, x, tau_e, tau, A, dx):
     if c.proj == 1:
         xe = w.pv[3]
         AD.clip_into(x, c.lo, c.hi, xe)
+    elif c.proj == 2:
+        xe = w.pv[3]
+        AD.project_bodies_into(x, c.nbody, c.jmap, c.jinv, c.peps, xe, w.pj)
     rho = xe if c.from_estimate else c.gain_rho
     D.mass(md, mw, q, rho, Mg)
     D.coriolis(md, mw, q, dq, rho, Cg)
@@ -120,6 +129,8 @@ def _step(c, w, md, mw, t, q, dq, ref, x, tau_e, tau, A, dx):
     if c.adapt:
         AD.robust_update(c.proj, c.lo, c.hi, c.sigma, c.emod, c.dz, c.center, c.hstep, c.Ginv,
                          c.gdiag, x, s, dx, w.pv[2])
+        if c.proj == 2:
+            AD.physical_update(c.nbody, c.jmap, c.jinv, c.peps, c.hstep, x, dx, w.pj)
     if c.ramp > 0.0:
         r = AD.soft_start_factor(t, c.ramp)
         for i in range(n):
@@ -179,7 +190,8 @@ class MRAC(Controller):
         With estimate-based gains, the smallest eigenvalue enforced on M(q; rho_hat)
         [kg m^2] (rho_hat(0) = 0 makes it singular).
     adaptation : Adaptation, optional
-        Robust options of (11): box projection, sigma- and e-modification, dead zone
+        Robust options of (11): box or physical projection, sigma- and e-modification,
+        dead zone
         (:mod:`tvic.controllers.adaptation`; their effect on Theorem 1 in
         docs/robustness.md). Default: the plain law.
     soft_start : float
@@ -230,6 +242,16 @@ class MRAC(Controller):
             raise ValidationError("adaptation.projection", "a diagonal Gamma with the box "
                                   "projection (the clip is the Gamma-metric projection only "
                                   "then)", "a non-diagonal Gamma")
+        if self.adaptation.projection == "physical":
+            if getattr(self.model, "base", None) is not None and \
+                    getattr(self.model, "full_model", None) is not None:
+                raise ValidationError(
+                    "model", "the full model with the physical projection: a base-parameter "
+                    "estimate does not determine the bodies' pseudo-inertias; adapt the full "
+                    "model (its estimate is the shadow pi_hat whose E pi_hat is the base "
+                    "estimate, docs/robustness.md)", self.model)
+            self.adaptation.physical_arrays(p)  # refuses a model without 10 per body
+            AD.check_physical_gamma(self.Gamma, p // 10)
         object.__setattr__(self, "soft_start", SoftStart(self.soft_start).duration)
 
     @classmethod
@@ -255,11 +277,16 @@ class MRAC(Controller):
 
     def initial_state(self, rho0=None) -> np.ndarray:
         """rho_hat(0), shape (p,); zeros by default (the paper's Table 1). With the box
-        projection, rho0 is projected onto the box (clipped)."""
+        projection, rho0 is projected onto the box (clipped); with the physical projection,
+        every body's parameters are projected onto ``J_i >= eps I``."""
         p = self.model.n_params
         x = np.zeros(p) if rho0 is None else V.array("rho0", rho0, (p,)).copy()
         if self.adaptation.projection == "box":
             x = np.clip(x, self.adaptation.lower, self.adaptation.upper)
+        elif self.adaptation.projection == "physical":
+            for i in range(p // 10):
+                x[10 * i:10 * i + 10] = AD.project_pseudo_inertia(x[10 * i:10 * i + 10],
+                                                                  self.adaptation.eps)
         return x
 
     def consts(self) -> MRACConsts:
@@ -275,13 +302,15 @@ class MRAC(Controller):
     def _robust(self, p):
         a = self.adaptation
         kind, lo, hi, center = a.arrays(p)
+        nbody, jmap, jinv, peps = a.physical_arrays(p)
         return (int(kind), lo, hi, float(a.sigma), float(a.e_mod), float(a.dead_zone), center,
-                float(a.step), float(self.soft_start))
+                float(a.step), float(self.soft_start), int(nbody), jmap, jinv, float(peps))
 
     def new_work(self) -> MRACWork:
         n, p = self.model.n_dof, self.model.n_params
         z = np.zeros
-        return MRACWork(z((6, n, n)), z((7, n)), z((4, p)), z((n, p)), z((n, 2 * n)))
+        return MRACWork(z((6, n, n)), z((7, n)), z((4, p)), z((n, p)), z((n, 2 * n)),
+                        z((5, 4, 4)))
 
     def gain_matrices(self, q, dq, rho_hat):
         """``(M_g, C_g)`` used in the gains (27) at this state (the floor applied for
