@@ -6,7 +6,12 @@ scenario file), with three variants of the MRAC adaptation law (:data:`LAWS`):
 
 - ``plain``: the paper's gradient law (11), the reference the others improve on;
 - ``sigma``: sigma-modification (:class:`tvic.controllers.Adaptation`, ``sigma``);
-- ``box``: projection onto a box around the true parameters.
+- ``box``: projection onto a box around the true parameters;
+- ``physical`` (models with ten parameters per body, URDF robots): the physically
+  consistent projection (every body's pseudo-inertia ``J_i >= eps I``,
+  ``Adaptation(projection="physical")``) with the block Gamma
+  ``Adaptation.physical_gamma(model, c)``, ``c`` chosen so that ``tr Gamma`` equals the base
+  controller's (the same average adaptation weight).
 
 Pass figures (:data:`FIGURES`, each a row of the report's table):
 
@@ -14,6 +19,8 @@ Pass figures (:data:`FIGURES`, each a row of the report's table):
 - ``in_set`` (``box``): the estimate (the integrator's state, as logged) stays in its box,
   up to rounding (``IN_SET_TOL`` x the box width): the box law caps its update to the
   update step (``Adaptation.step``), which makes this exact (docs/robustness.md);
+  (``physical``) every logged estimate's pseudo-inertias have every eigenvalue
+  ``>= eps (1 - IN_SET_TOL)`` (up to rounding);
 - ``drift`` (``sigma``): the drift over the last half of the run,
   ``|rho_hat(T) - rho_hat(T/2)| / |rho|``, is below 1 % (the issue's "last 300 s" of a
   600 s run);
@@ -32,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from .controllers import MRAC, Adaptation
+from .controllers import adaptation as AD
 from .errors import ValidationError
 from .simulation import PlantEffects, simulate
 from .simulation.chain import Chain, Delay, GaussianNoise, PacketDrop, Quantization, Saturation
@@ -89,8 +97,8 @@ def _faults(n: int):
 
 #: Names of the faults, in report order.
 FAULTS = tuple(f.name for f in _faults(2))
-#: The adaptation laws compared.
-LAWS = ("plain", "sigma", "box")
+#: The adaptation laws compared (``physical`` only on models with ten parameters per body).
+LAWS = ("plain", "sigma", "box", "physical")
 #: The pass figures.
 FIGURES = ("finite", "in_set", "drift", "noise_rmse")
 
@@ -109,9 +117,20 @@ class FaultBase:
     box_margin: float = 0.5   #: the box is rho (1 -/+ margin) (componentwise, |rho| used)
     rho0: object = None       #: initial estimate (None: zeros; clipped to the box by the box law)
     extra: dict = field(default_factory=dict)
+    eps: float = 1e-6         #: eigenvalue floor of the physical law's pseudo-inertias
+
+    @property
+    def laws(self) -> tuple:
+        """The laws of :data:`LAWS` that apply to this base's model."""
+        p = self.mrac.model.n_params
+        phys = p % 10 == 0 and getattr(self.mrac.model, "n_bodies", None) == p // 10
+        return tuple(x for x in LAWS if x != "physical" or phys)
 
     def law(self, which: str, step: float | None = None) -> MRAC:
         rho = self.plant.parameters()
+        kw = {f: getattr(self.mrac, f) for f in ("gamma", "Gamma", "gain_rho",
+                                                  "include_lambda_dot", "force_compensation",
+                                                  "mass_floor", "soft_start")}
         if which == "plain":
             ad = Adaptation()
         elif which == "sigma":
@@ -120,11 +139,14 @@ class FaultBase:
             w = self.box_margin * np.maximum(np.abs(rho), 1e-3)
             ad = Adaptation(projection="box", lower=rho - w, upper=rho + w,
                             step=self.dt if step is None else step)
+        elif which == "physical" and which in self.laws:
+            ad = Adaptation(projection="physical", eps=self.eps,
+                            step=self.dt if step is None else step)
+            nb = self.mrac.model.n_params // 10
+            c = np.trace(self.mrac.Gamma) / (nb * np.trace(AD.physical_gram()))
+            kw["Gamma"] = Adaptation.physical_gamma(nb, c)
         else:
-            raise ValidationError("law", f"one of {list(LAWS)}", which)
-        kw = {f: getattr(self.mrac, f) for f in ("gamma", "Gamma", "gain_rho",
-                                                  "include_lambda_dot", "force_compensation",
-                                                  "mass_floor", "soft_start")}
+            raise ValidationError("law", f"one of {list(self.laws)}", which)
         return MRAC(self.mrac.model, adaptation=ad, name=which, **kw)
 
 
@@ -207,6 +229,19 @@ def _figures(base, law, res, rmse_clean):
         exc = np.maximum(ad.lower - x, x - ad.upper).max(axis=0) / width
         out["box_excursion"] = float(exc.max())
         out["in_set"] = bool(exc.max() <= IN_SET_TOL)
+    if law == "physical":
+        ad = base.law("physical").adaptation
+        nb = x.shape[1] // 10
+        worst = np.inf
+        for k in range(x.shape[0]):
+            for b in range(nb):
+                J = AD.pseudo_inertia(x[k, 10 * b:10 * b + 10])
+                lam = np.linalg.eigvalsh(J)[0]
+                # rounding allowance: 1e-12 of the body's scale
+                worst = min(worst, lam - (ad.eps * (1 - IN_SET_TOL)
+                                          - 1e-12 * np.abs(J).max()))
+        out["pseudo_inertia_margin"] = float(worst)
+        out["in_set"] = bool(worst >= 0.0)
     if law == "sigma":
         out["drift_pass"] = bool(drift < DRIFT_MAX)
     if rmse_clean is not None:
@@ -232,7 +267,7 @@ def run_faults(base: FaultBase, horizon: float = 600.0, faults=None, log_every: 
     rows, clean = [], {}
     t0 = time.perf_counter()
     for nm in names:
-        for law in LAWS:
+        for law in base.laws:
             res = run_one(base, allf[nm], law, horizon, log_every)
             ref = clean.get(law) if nm == "noise" else None
             fig = _figures(base, law, res, ref)
@@ -293,7 +328,8 @@ def write_report(suite: dict, out) -> Path:
              f"({'all pass' if suite['passed'] else 'some FAIL'}); true rho = "
              f"{np.round(suite['rho_true'], 4).tolist()}.", "",
              "Pass figures: *finite* (the run completes, every logged value finite); *in set* "
-             f"(box law: the estimate within its box up to {IN_SET_TOL:g} x its width); "
+             f"(box law: the estimate within its box up to {IN_SET_TOL:g} x its width; "
+             "physical law: every body's pseudo-inertia with eigenvalues >= eps); "
              f"*drift* (sigma law: |rho_hat(T) - rho_hat(T/2)| / |rho| < {DRIFT_MAX:g}); "
              f"*noise RMSE* (noise fault: RMSE within {NOISE_RATIO_MAX:g} x the noise-free "
              "run's). The plain law's drift is the reference.", "",
@@ -344,13 +380,15 @@ def _plot(suite, path):
     faults = list(dict.fromkeys(r["fault"] for r in rows))
     fig, ax = plt.subplots(1, 2, figsize=(12, 4.5))
     x = np.arange(len(faults))
-    for j, law in enumerate(LAWS):
+    laws = list(dict.fromkeys(r["law"] for r in rows))
+    wd = 0.8 / len(laws)
+    for j, law in enumerate(laws):
         d = [next((r["drift"] for r in rows if r["fault"] == f and r["law"] == law), np.nan)
              for f in faults]
         e = [next((r["rmse"] for r in rows if r["fault"] == f and r["law"] == law), np.nan)
              for f in faults]
-        ax[0].bar(x + (j - 1) * 0.27, np.maximum(d, 1e-12), 0.27, label=law)
-        ax[1].bar(x + (j - 1) * 0.27, e, 0.27, label=law)
+        ax[0].bar(x + (j - (len(laws) - 1) / 2) * wd, np.maximum(d, 1e-12), wd, label=law)
+        ax[1].bar(x + (j - (len(laws) - 1) / 2) * wd, e, wd, label=law)
     ax[0].axhline(DRIFT_MAX, color="k", ls="--", lw=1, label=f"pass figure ({DRIFT_MAX:g})")
     ax[0].set_yscale("log")
     ax[0].set_ylabel("drift over the last half / |rho|")

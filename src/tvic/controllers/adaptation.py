@@ -498,10 +498,10 @@ def _clip_eigs(J, eps, lam, Q, S):
 def project_bodies_into(x, nbody, jmap, jinv, eps, out, pj):
     r"""``out = P(x)``: every body's pseudo-inertia with its eigenvalues clipped at ``eps``
     (the Frobenius-nearest point of ``{J >= eps I}``, body by body); a body whose
-    ``J - eps I`` is already positive definite is copied unchanged. ``pj`` (5, 4, 4) is
+    ``J - eps I`` is already positive definite is copied unchanged. ``pj`` (7, 4, 4) is
     scratch; ``x`` and ``out`` may not alias."""
     J, Q, S, L = pj[0], pj[1], pj[2], pj[3]
-    lam = pj[4, 0]
+    lam = pj[6, 0]
     for k in range(x.shape[0]):
         out[k] = x[k]
     for b in range(nbody):
@@ -518,37 +518,48 @@ def physical_update(nbody, jmap, jinv, eps, hstep, x, g, pj):
     r"""Project the update ``g`` (in place) for the physical set
     :math:`S_\epsilon = \{J_i \succeq \epsilon 1\}`.
 
-    1. Tangent cone (continuous-time projection, Ioannou and Sun 8.5.3): for each body
-       whose ``J_i(x)`` has an eigenvalue ``lambda_k <= eps`` (eigenvector ``v_k``) and
-       whose update ``D = J_i(g_i)`` decreases it (``v_k^T D v_k < 0``), remove that
-       component: ``D <- D - (v_k^T D v_k) v_k v_k^T``; the normals ``v_k v_k^T`` are
-       Frobenius-orthonormal, so the corrections are independent.
+    1. Tangent cone (the continuous-time projection, Ioannou and Sun 8.5.3), body by body:
+       with ``V`` the eigenvectors of ``J_i(x)`` whose eigenvalues are at the floor
+       (``<= eps (1 + 1e-9)``) and ``D = J_i(g_i)``, the tangent cone is
+       ``{D : V^T D V >= 0}`` and its Frobenius-nearest point is
+       ``D - sum_{w_k < 0} w_k u_k u_k^T`` with ``(w_k, u_k)`` the eigenpairs of
+       ``V V^T D V V^T`` (the negative part of ``D`` on the active eigenspace removed).
     2. With ``hstep = h > 0``: ``g_i <- (P(x_i + h g_i) - x_i) / h`` (P the eigenvalue clip),
        skipped when ``J_i(x_i + h g_i) - eps I`` is positive definite.
 
-    ``pj`` (5, 4, 4) is scratch.
+    ``pj`` (7, 4, 4) is scratch.
     """
-    J, Q, S, L, D = pj[0], pj[1], pj[2], pj[3], pj[4]
+    J, Q, S, L, D, Q2 = pj[0], pj[1], pj[2], pj[3], pj[4], pj[5]
+    lam0, lam1 = pj[6, 0], pj[6, 1]
+    act = eps * (1.0 + 1e-9)
     for b in range(nbody):
         off = 10 * b
         _body_matrix(x, off, jmap, J)
-        if not _floor_pd(J, eps * (1.0 + 1e-9), L):
+        if not _floor_pd(J, act, L):
             _body_matrix(g, off, jmap, D)
-            # eigen-decomposition of J(x) into Q, eigenvalues on S's diagonal afterwards
-            lam0 = L[0]
             sym_eig4_into(J, lam0, Q, S)
+            # J <- P D P with P the projector onto the active eigenspace
+            for i in range(4):
+                for j in range(4):
+                    acc = 0.0
+                    for k in range(4):
+                        if lam0[k] <= act:
+                            for m in range(4):
+                                if lam0[m] <= act:
+                                    qd = 0.0
+                                    for r in range(4):
+                                        for c in range(4):
+                                            qd += Q[r, k] * D[r, c] * Q[c, m]
+                                    acc += Q[i, k] * qd * Q[j, m]
+                    J[i, j] = acc
+            sym_eig4_into(J, lam1, Q2, S)
             changed = False
             for k in range(4):
-                if lam0[k] <= eps * (1.0 + 1e-9):
-                    d = 0.0
+                if lam1[k] < 0.0:
+                    changed = True
                     for i in range(4):
                         for j in range(4):
-                            d += Q[i, k] * D[i, j] * Q[j, k]
-                    if d < 0.0:
-                        changed = True
-                        for i in range(4):
-                            for j in range(4):
-                                D[i, j] -= d * Q[i, k] * Q[j, k]
+                            D[i, j] -= lam1[k] * Q2[i, k] * Q2[j, k]
             if changed:
                 _body_params(D, jinv, off, g)
         if hstep > 0.0:
@@ -560,8 +571,7 @@ def physical_update(nbody, jmap, jinv, eps, hstep, x, g, pj):
                         acc += (x[off + k] + hstep * g[off + k]) * jmap[k, i, j]
                     J[i, j] = acc
             if not _floor_pd(J, eps, L):
-                lam = L[0]
-                _clip_eigs(J, eps, lam, Q, S)
+                _clip_eigs(J, eps, lam0, Q, S)
                 _body_params(J, jinv, off, g)
                 for k in range(10):
                     g[off + k] = (g[off + k] - x[off + k]) / hstep

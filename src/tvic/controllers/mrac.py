@@ -89,7 +89,7 @@ class MRACWork(NamedTuple):
     pv: np.ndarray    #: (4, p)
     Y: np.ndarray     #: (n, p)
     work: np.ndarray  #: (n, 2n)
-    pj: np.ndarray    #: (5, 4, 4)
+    pj: np.ndarray    #: (7, 4, 4)
 
 
 @inline_kernel
@@ -310,7 +310,7 @@ class MRAC(Controller):
         n, p = self.model.n_dof, self.model.n_params
         z = np.zeros
         return MRACWork(z((6, n, n)), z((7, n)), z((4, p)), z((n, p)), z((n, 2 * n)),
-                        z((5, 4, 4)))
+                        z((7, 4, 4)))
 
     def gain_matrices(self, q, dq, rho_hat):
         """``(M_g, C_g)`` used in the gains (27) at this state (the floor applied for
