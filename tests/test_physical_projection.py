@@ -237,15 +237,21 @@ def test_initial_state_is_projected(urdf2r):
 # --- a closed-loop run -------------------------------------------------------------------
 
 def _mass_min_eig(model, q, pi):
-    m = model.pinocchio_model.copy()
-    for j in range(1, m.njoints):
-        m.inertias[j] = pin.Inertia.FromDynamicParameters(pi[10 * (j - 1):10 * j])
-    M = pin.crba(m, m.createData(), q)
-    return np.linalg.eigvalsh(np.triu(M) + np.triu(M, 1).T)[0]
+    """lambda_min of M(q; pi) by Pinocchio's joint-torque regressor (M is linear in pi,
+    column j = (R(q, 0, e_j) - R(q, 0, 0)) pi; valid for any pi, m = 0 included)."""
+    m = model.pinocchio_model
+    d = m.createData()
+    n = m.nv
+    z = np.zeros(n)
+    R0 = pin.computeJointTorqueRegressor(m, d, q, z, z).copy()
+    M = np.column_stack([(pin.computeJointTorqueRegressor(m, d, q, z, np.eye(n)[j]) - R0) @ pi
+                         for j in range(n)])
+    return np.linalg.eigvalsh(0.5 * (M + M.T))[0]
 
 
 def test_closed_loop_estimate_stays_physical_and_mass_matrix_positive(urdf2r):
-    """URDF 2R, gains from the estimate, rho_hat(0) = 0: the plain law's estimate leaves the
+    """URDF 2R, gains from the true model (the paper's setting), rho_hat(0) = 0, Gamma =
+    physical_gamma(model, 0.1), 2 s: the plain law's estimate leaves the
     consistent set (a negative pseudo-inertia eigenvalue and an indefinite M(q; rho_hat));
     with the physical projection every logged estimate's pseudo-inertias are >= eps and
     M(q; rho_hat) is positive definite at every logged q."""
@@ -256,8 +262,8 @@ def test_closed_loop_estimate_stays_physical_and_mass_matrix_positive(urdf2r):
     for proj in ("none", "physical"):
         ad = Adaptation(projection=proj, eps=EPS, step=1e-3) if proj == "physical" \
             else Adaptation()
-        r = simulate(urdf2r, MRAC(urdf2r, 1.0, G, adaptation=ad), task, horizon=2.0,
-                     log_every=10)
+        r = simulate(urdf2r, MRAC(urdf2r, 1.0, G, gain_rho=urdf2r.parameters(),
+                                  adaptation=ad), task, horizon=2.0, log_every=10)
         assert r.ok, r.message
         runs[proj] = r
     x, q = runs["physical"].rho_hat, runs["physical"].q
@@ -267,3 +273,29 @@ def test_closed_loop_estimate_stays_physical_and_mass_matrix_positive(urdf2r):
     xp, qp = runs["none"].rho_hat, runs["none"].q
     assert min(_min_eig(xp[k], 2) for k in range(len(xp))) < 0
     assert min(_mass_min_eig(urdf2r, qp[k], xp[k]) for k in range(len(xp))) < 0
+
+
+def test_base_parameter_estimate_of_the_shadow_is_consistent(urdf2r, rng):
+    """The shadow scheme of docs/robustness.md: the full regressor is Y_b E (so MRAC on the
+    full model is the shadow law), and beta_hat = E pi_hat of a projected pi_hat gives the
+    base model the mass matrix of pi_hat (Pinocchio's CRBA), positive definite."""
+    from tvic.models.base_params import BaseParameterModel
+
+    bm = BaseParameterModel(urdf2r)
+    E = bm.base.projection
+    assert E.shape[0] < urdf2r.n_params   # the full set is not identifiable
+    for _ in range(10):
+        q, dq, w, a = urdf2r.random_state(rng)
+        Y = urdf2r.regressor(q, dq, w, a)
+        np.testing.assert_allclose(bm.regressor(q, dq, w, a) @ E, Y, rtol=0,
+                                   atol=1e-9 * (1 + np.abs(Y).max()))
+        pi_hat = _project(3.0 * rng.standard_normal(20), 2)
+        beta_hat = E @ pi_hat
+        m = urdf2r.pinocchio_model.copy()
+        for j in range(1, m.njoints):
+            m.inertias[j] = pin.Inertia.FromDynamicParameters(pi_hat[10 * (j - 1):10 * j])
+        Mref = pin.crba(m, m.createData(), q)
+        Mref = np.triu(Mref) + np.triu(Mref, 1).T
+        np.testing.assert_allclose(bm.mass_matrix(q, beta_hat), Mref, rtol=0,
+                                   atol=1e-10 * (1 + np.abs(Mref).max()))
+        assert np.linalg.eigvalsh(Mref)[0] > 0
