@@ -704,6 +704,10 @@ def build_mrac(b, key, s, label, plant, pick, has_damping):
     p = plant.n_params
     G = float(s.Gamma) if np.ndim(s.Gamma) == 0 else \
         b.matrix(f"{key}.Gamma", s.Gamma, p, what="Gamma matrix")
+    if s.adaptation.projection == "physical" and np.ndim(G) == 0 and p % 10 == 0:
+        from ..controllers import Adaptation
+
+        G = Adaptation.physical_gamma(plant, G)   # a number c: blockdiag(c G)
     if isinstance(s.rho0, str):
         rho0 = None if s.rho0 == "zero" else pick[s.rho0].copy()
     else:
@@ -732,7 +736,8 @@ def adaptation_from_spec(b, key, a, p, pick):
         raise Skip
     try:
         return Adaptation(projection=a.projection, lower=lo, upper=hi, sigma=a.sigma,
-                          e_mod=a.e_mod, dead_zone=a.dead_zone, center=center, step=a.step)
+                          e_mod=a.e_mod, dead_zone=a.dead_zone, center=center, step=a.step,
+                          eps=a.eps)
     except TvicError as exc:
         b.err(f"{key}: {exc}")
         raise Skip from None

@@ -101,11 +101,12 @@ def build_robot(spec, b):
                   + "; a URDF file goes in robot.urdf, as a path inside the scenario's folder")
             raise _skip()
         plant = load_robot(spec.name.strip().lower(), **opts)
+    # the gravity of the URDF model (a BaseParameterModel has no gravity_vector of its own)
+    extra["gravity"] = [float(x) for x in plant.gravity_vector]
     if spec.base_parameters:
         from ..models.base_params import BaseParameterModel, base_parameters
 
         plant = BaseParameterModel(plant, base_parameters(plant, seed=b.seed))
-    extra["gravity"] = [float(x) for x in plant.gravity_vector]
     return plant, extra
 
 

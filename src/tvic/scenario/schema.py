@@ -277,11 +277,16 @@ class RobotSpec(_Strict):
 class AdaptationSpec(_Strict):
     """Robust options of the MRAC adaptation law (11) (tvic.controllers.Adaptation)."""
 
-    projection: Literal["none", "box"] = Field("none", description="'box': keep rho_hat in "
-                                               "[lower, upper] (needs a diagonal Gamma)")
+    projection: Literal["none", "box", "physical"] = Field(
+        "none", description="'box': keep rho_hat in [lower, upper] (needs a diagonal Gamma); "
+        "'physical' (URDF robots, not with base_parameters): every body's pseudo-inertia "
+        ">= eps I, with the block Gamma of Adaptation.physical_gamma (Gamma a number c: "
+        "blockdiag(c G); a matrix must have that structure)")
+    eps: PosFloat = Field(1e-6, description="'physical': floor on the eigenvalues of every "
+                          "body's pseudo-inertia [kg, kg m, kg m^2]")
     lower: Optional[Array] = Field(None, description="box lower bounds, p numbers [model units]")
     upper: Optional[Array] = Field(None, description="box upper bounds, p numbers [model units]")
-    step: NonNegFloat = Field(0.0, description="update step h of the box's discrete cap [s] "
+    step: NonNegFloat = Field(0.0, description="update step h of the projection's discrete cap [s] "
                               "(dt, or the control period when sampled; 0: off, the state may "
                               "then leave the box by one step)")
     sigma: NonNegFloat = Field(0.0, description="sigma-modification leakage: adds -sigma "
@@ -330,7 +335,8 @@ class MRACSpec(_Strict):
     gamma: PosFloat = Field(0.04, le=1e6, description="Theorem 2 coefficient gamma [kg m^2/s] "
                             "(Lambda = gamma M^-1, K_D = K M / gamma - C)")
     Gamma: Array = Field(80.0, description="adaptation weight Gamma [model units]: a number "
-                         "(times I), a diagonal, or a p x p SPD matrix")
+                         "(times I; with adaptation.projection = 'physical' the c of "
+                         "blockdiag(c G)), a diagonal, or a p x p SPD matrix")
     gain_model: Literal["true", "nominal", "estimate"] = Field(
         "true", description="M, C in the gains (27): 'true' (paper), 'nominal' (the robot's "
         "nominal model), 'estimate' (rho_hat, guarded by mass_floor)")
