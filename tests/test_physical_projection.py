@@ -299,3 +299,60 @@ def test_base_parameter_estimate_of_the_shadow_is_consistent(urdf2r, rng):
         np.testing.assert_allclose(bm.mass_matrix(q, beta_hat), Mref, rtol=0,
                                    atol=1e-10 * (1 + np.abs(Mref).max()))
         assert np.linalg.eigvalsh(Mref)[0] > 0
+
+
+# --- the scenario keys and the fault suite's physical law --------------------------------
+
+def _panda_text(adaptation: str, base: bool = False) -> str:
+    from pathlib import Path
+
+    t = (Path(__file__).parents[1] / "examples" / "panda.toml").read_text()
+    t = t.replace('rho0 = "nominal"\n\n[[controllers]]',
+                  f'rho0 = "nominal"\nadaptation = {adaptation}\n\n[[controllers]]', 1)
+    if base:
+        t = t.replace('[robot]\n', '[robot]\nbase_parameters = true\n', 1)
+    return t
+
+
+def test_scenario_physical_projection_keys(tmp_path):
+    from tvic.errors import ConfigError
+    from tvic.scenario import load_scenario
+
+    f = tmp_path / "p.toml"
+    f.write_text(_panda_text('{ projection = "physical", step = 0.001, eps = 1e-5 }'))
+    c = load_scenario(f).controllers["mrac"]
+    assert c.adaptation.projection == "physical" and c.adaptation.eps == 1e-5
+    # Gamma = 5.0 is the c of blockdiag(c G), G the Gram matrix of pi -> J (Pinocchio's map)
+    pi = np.linspace(-1.0, 1.0, 10)
+    assert np.isclose(pi @ c.Gamma[:10, :10] @ pi, 5.0 * np.sum(_J(pi) ** 2), rtol=1e-12)
+    assert np.count_nonzero(c.Gamma[:10, 10:]) == 0
+    f.write_text(_panda_text('{ projection = "physical", eps = 0.0 }'))
+    with pytest.raises(ConfigError, match="eps"):
+        load_scenario(f)
+    f.write_text(_panda_text('{ projection = "physical" }', base=True))
+    with pytest.raises(ConfigError, match="full model"):
+        load_scenario(f)
+    f.write_text(_panda_text('{ projection = "none" }', base=True))
+    assert load_scenario(f).plant.n_params < 70   # base_parameters = true loads
+
+
+def test_fault_suite_physical_law_in_set_figure(urdf2r):
+    from tvic.faults import FaultBase, _faults, _figures, run_one
+
+    task = ImpedanceTask(Sinusoid(np.array([0.3, 0.5]), 0.5, 2 * np.pi * 0.5),
+                         Diagonal(Constant(np.array([50.0, 50.0]))))
+    base = FaultBase("urdf 2r", urdf2r, task, None,
+                     MRAC(urdf2r, 1.0, 0.1, gain_rho=urdf2r.parameters()), eps=EPS)
+    assert base.laws == ("plain", "sigma", "box", "physical")
+    law = base.law("physical")
+    # tr(Gamma) kept: c = tr(0.1 I) / (2 tr G)
+    assert np.isclose(np.trace(law.Gamma), 0.1 * 20)
+    fault = next(f for f in _faults(2) if f.name == "none")
+    res = run_one(base, fault, "physical", 1.0)
+    fig = _figures(base, "physical", res, None)
+    x = res.signals["rho_hat"]
+    mine = min(_min_eig(x[k], 2) for k in range(len(x)))
+    assert fig["in_set"] == bool(mine >= EPS * (1 - 1e-9) - 1e-12 * np.abs(x).max())
+    assert fig["in_set"] and fig["finite"]
+    with pytest.raises(ValidationError):
+        FaultBase("2r", Planar2R(), task, None, MRAC(Planar2R(), 1.0, 0.1)).law("physical")
