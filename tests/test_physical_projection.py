@@ -356,3 +356,18 @@ def test_fault_suite_physical_law_in_set_figure(urdf2r):
     assert fig["in_set"] and fig["finite"]
     with pytest.raises(ValidationError):
         FaultBase("2r", Planar2R(), task, None, MRAC(Planar2R(), 1.0, 0.1)).law("physical")
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=3),
+                 st.none()))
+def test_adaptation_eps_validated(eps):
+    """eps must be a finite number > 0; anything else is refused naming adaptation.eps (a
+    ValidationError for a bad number, an ArgumentTypeError for a non-number)."""
+    ok = isinstance(eps, float) and np.isfinite(eps) and eps > 0
+    assume(not ok)
+    from tvic.errors import ArgumentTypeError
+
+    with pytest.raises((ValidationError, ArgumentTypeError)) as ei:
+        Adaptation(projection="physical", eps=eps)
+    assert ei.value.name == "adaptation.eps"
