@@ -371,3 +371,43 @@ def test_adaptation_eps_validated(eps):
     with pytest.raises((ValidationError, ArgumentTypeError)) as ei:
         Adaptation(projection="physical", eps=eps)
     assert ei.value.name == "adaptation.eps"
+
+
+def test_theorem1_lyapunov_decreases_with_the_physical_projection(urdf2r):
+    """Theorem 1 with the projection lemma: with the true parameters in the set
+    (lambda_min J_i(rho) = 5e-4 >= eps = 1e-5), Gamma = physical_gamma and tau_e = 0,
+    V = (s^T M s + rho~^T Gamma rho~) / 2 does not increase, although the projection acts
+    (rho_hat(0) = 0 is projected, and the plain law's estimate leaves the set). V is computed
+    here from the logged q, dq, q_d, dq_d, rho_hat with Pinocchio's CRBA (the true model
+    gives the gains, so Lambda = gamma M^-1). Without the discrete cap (step = 0) the
+    integrator's state leaves the set by about one update step (docs/robustness.md)."""
+    eps = 1e-5
+    rho = urdf2r.parameters()
+    assert _min_eig(rho, 2) >= eps
+    task = ImpedanceTask(Sinusoid(np.array([0.3, 0.5]), 0.5, 2 * np.pi * 0.5),
+                         Diagonal(Constant(np.array([50.0, 50.0]))))
+    G = Adaptation.physical_gamma(urdf2r, 0.1)
+    pm = urdf2r.pinocchio_model
+    pd = pm.createData()
+    mins = {}
+    for step in (1e-3, 0.0):
+        ad = Adaptation(projection="physical", eps=eps, step=step)
+        r = simulate(urdf2r, MRAC(urdf2r, 1.0, G, gain_rho=rho, adaptation=ad), task,
+                     horizon=2.0, log_every=5)
+        assert r.ok, r.message
+        s = r.signals
+        mins[step] = min(_min_eig(x, 2) for x in s["rho_hat"])
+        if step == 0.0:
+            continue
+        V = np.empty(len(s["t"]))
+        for k in range(len(V)):
+            M = pin.crba(pm, pd, s["q"][k])
+            M = np.triu(M) + np.triu(M, 1).T
+            e, de = s["q"][k] - s["q_d"][k], s["dq"][k] - s["dq_d"][k]
+            sk = de + 1.0 * np.linalg.solve(M, e)
+            rt = s["rho_hat"][k] - rho
+            V[k] = 0.5 * (sk @ M @ sk + rt @ G @ rt)
+        assert V[-1] < 0.2 * V[0]
+        assert np.diff(V).max() <= 1e-9 * V[0]
+    assert mins[1e-3] >= eps - 1e-15
+    assert mins[0.0] < eps   # the continuous-time projection alone leaves the set
