@@ -88,3 +88,21 @@ def test_report_and_cli(tmp_path, suite):
     res = CliRunner().invoke(app, ["faults", "--horizon", "1", "--fault", "nope",
                                    "--out", str(tmp_path / "bad")])
     assert res.exit_code == 2
+
+
+def test_a_diverged_run_does_not_pass_the_drift_or_noise_figures():
+    # a run stopped early: its RMSE and drift are of the part before the stop, which
+    # proves nothing; the same arrays with status "ok" pass both figures
+    from tvic.faults import _figures
+    from tvic.simulation import SimulationResult
+
+    base = paper_base()
+    m = 11
+    t = np.arange(m) * 1e-3
+    rho = base.plant.parameters()
+    sig = {"t": t, "e": np.full((m, 2), 1e-3), "rho_hat": np.tile(rho, (m, 1)),
+           "tau_a": np.ones((m, 2)), "dq": np.zeros((m, 2)), "q": np.zeros((m, 2))}
+    for status, expect in (("ok", True), ("diverged", False)):
+        fig = _figures(base, "sigma", SimulationResult(dict(sig), status=status), 1e-3)
+        assert fig["drift"] == 0.0 and fig["noise_ratio"] == 1.0
+        assert fig["drift_pass"] is expect and fig["noise_rmse"] is expect

@@ -242,11 +242,13 @@ def _figures(base, law, res, rmse_clean):
                                           - 1e-12 * np.abs(J).max()))
         out["pseudo_inertia_margin"] = float(worst)
         out["in_set"] = bool(worst >= 0.0)
+    # the drift and RMSE figures pass only for a run that reached its horizon (a diverged
+    # run's figures cover the part before it stopped)
     if law == "sigma":
-        out["drift_pass"] = bool(drift < DRIFT_MAX)
+        out["drift_pass"] = bool(res.ok and drift < DRIFT_MAX)
     if rmse_clean is not None:
         out["noise_ratio"] = rmse / rmse_clean
-        out["noise_rmse"] = bool(rmse / rmse_clean <= NOISE_RATIO_MAX)
+        out["noise_rmse"] = bool(res.ok and rmse / rmse_clean <= NOISE_RATIO_MAX)
     return out
 
 
