@@ -14,6 +14,7 @@ from tvic.metrics import window_metrics
 from tvic.paper import paper_scenario
 from tvic.simulation import Chain
 from tvic.simulation.chain import Delay, GaussianNoise
+from tvic.simulation.layout import LogLayout
 
 WINDOWS = [("all", 0.0, math.inf), ("load", 10.0, 14.0), ("mid", 3.0005, 7.2),
            ("late", 12.5, 13.0), ("point", 2.0, 2.0), ("beyond", 14.0, 15.0)]
@@ -62,7 +63,8 @@ def paper():
 def test_streamed_metrics_equal_brute_force_over_the_full_log(paper, monkeypatch, log_every):
     ctrl = paper.mrac()
     full = paper.run(ctrl, horizon=13.5, log_every=log_every, windows=WINDOWS)
-    monkeypatch.setattr(SIM, "STREAM_BUFFER_ROWS", 7)   # hundreds of chunks, odd size
+    # a buffer of 7 rows: hundreds of chunks, of an odd size
+    monkeypatch.setattr(SIM, "STREAM_BUFFER_BYTES", 7 * 8 * LogLayout(2, 3).width)
     lean = paper.run(ctrl, horizon=13.5, log_every=log_every, windows=WINDOWS,
                      keep_signals=False)
     assert full.ok and lean.ok
@@ -89,7 +91,7 @@ def test_streamed_metrics_equal_brute_force_over_the_full_log(paper, monkeypatch
 
 def test_streamed_metrics_of_a_sampled_run_with_a_chain_and_of_a_diverging_run(paper,
                                                                                monkeypatch):
-    monkeypatch.setattr(SIM, "STREAM_BUFFER_ROWS", 64)
+    monkeypatch.setattr(SIM, "STREAM_BUFFER_BYTES", 64 * 8 * LogLayout(2, 3).width)
     ctrl = paper.mrac()
     chain = Chain((GaussianNoise(1e-4, 1e-3, seed=3), Delay(2)))
     kw = dict(horizon=2.0, control="sampled", control_period=2e-3, chain=chain,

@@ -46,14 +46,15 @@ from .result import SimulationResult
 from .streaming import WindowAccumulator
 
 __all__ = ["simulate", "SimulationResult", "Bounds", "Chain", "PlantEffects", "ControlStepper", "CONTROL_MODES",
-           "METHODS", "MAX_LOG_BYTES", "STREAM_BUFFER_ROWS", "WindowAccumulator"]
+           "METHODS", "MAX_LOG_BYTES", "STREAM_BUFFER_BYTES", "WindowAccumulator"]
 
 CONTROL_MODES = ("continuous", "sampled")
 METHODS = ("rk4", "scipy")
 #: Largest log a run may allocate [bytes] (``log_every`` thins it).
 MAX_LOG_BYTES = 4 * 2**30
-#: Rows of the log buffer of a run that keeps only its window metrics (keep_signals=False).
-STREAM_BUFFER_ROWS = 4096
+#: Size of the log buffer of a run that keeps only its window metrics (keep_signals=False)
+#: [bytes]: small enough to stay in a core's cache (a 7-DOF row is about 1.9 kB).
+STREAM_BUFFER_BYTES = 2**20
 
 
 @dataclass(frozen=True)
@@ -328,7 +329,7 @@ def simulate(plant: ManipulatorModel, controller: Controller, task: ImpedanceTas
         as the run proceeds, into ``result.meta["window_metrics"]`` (``{name: metrics}``).
     keep_signals : bool
         Keep every logged sample (default). False: the log is a buffer of
-        :data:`STREAM_BUFFER_ROWS` rows reused chunk by chunk (memory independent of the
+        :data:`STREAM_BUFFER_BYTES` reused chunk by chunk (memory independent of the
         horizon), ``windows`` are folded in from each chunk, and ``signals`` holds the last
         logged sample only (``meta["signals_kept"] == "last"``).
 
@@ -495,14 +496,14 @@ def _new_log(layout, n_rows, sched, log_every):
 
 
 def _run_rk4(cl: ClosedLoop, q0, dq0, x0, O, layout, log_every, meta, progress, acc=None,
-             keep_signals=True, buffer_rows=None):
+             keep_signals=True):
     P, Cm, ctl, ga, gb, S, cs = cl.workspace(q0, dq0, x0)
     n_total_rows = O.n_steps // log_every + 1
     ring = not keep_signals
     if ring:
         # a buffer reused chunk by chunk: each chunk's rows are folded into the window
         # metrics, and only the last row is kept
-        B = int(buffer_rows or STREAM_BUFFER_ROWS)
+        B = int(STREAM_BUFFER_BYTES) // (8 * layout.width)
         L = _new_log(layout, max(2, min(B, n_total_rows)), cl.T.has_sched, log_every)
     else:
         L = _new_log(layout, n_total_rows, cl.T.has_sched, log_every)
