@@ -266,6 +266,35 @@ def matmul_into(A, B, out):
 
 
 @inline_kernel
+def jacobi_rotate(S, p_, q_, Q, with_q):
+    """One Jacobi rotation of the symmetric ``S`` (n, n) in place that zeroes ``S[p_, q_]``
+    (``S[p_, q_] != 0``; Golub and Van Loan 8.5); with ``with_q`` the same rotation is
+    accumulated into the columns of ``Q`` (n, n)."""
+    n = S.shape[0]
+    apq = S[p_, q_]
+    theta = (S[q_, q_] - S[p_, p_]) / (2.0 * apq)
+    t = (1.0 if theta >= 0 else -1.0) / (abs(theta) + np.sqrt(theta * theta + 1.0))
+    c = 1.0 / np.sqrt(t * t + 1.0)
+    sn = t * c
+    for k in range(n):
+        skp = S[k, p_]
+        skq = S[k, q_]
+        S[k, p_] = c * skp - sn * skq
+        S[k, q_] = sn * skp + c * skq
+    for k in range(n):
+        spk = S[p_, k]
+        sqk = S[q_, k]
+        S[p_, k] = c * spk - sn * sqk
+        S[q_, k] = sn * spk + c * sqk
+    if with_q:
+        for k in range(n):
+            qkp = Q[k, p_]
+            qkq = Q[k, q_]
+            Q[k, p_] = c * qkp - sn * qkq
+            Q[k, q_] = sn * qkp + c * qkq
+
+
+@inline_kernel
 def sym_min_eig(A, S):
     """Smallest eigenvalue of the symmetric part of a square matrix.
 
@@ -291,23 +320,9 @@ def sym_min_eig(A, S):
             break
         for p_ in range(n - 1):
             for q_ in range(p_ + 1, n):
-                apq = S[p_, q_]
-                if abs(apq) < 1e-300:
+                if abs(S[p_, q_]) < 1e-300:
                     continue
-                theta = (S[q_, q_] - S[p_, p_]) / (2.0 * apq)
-                t = (1.0 if theta >= 0 else -1.0) / (abs(theta) + np.sqrt(theta * theta + 1.0))
-                c = 1.0 / np.sqrt(t * t + 1.0)
-                sn = t * c
-                for k in range(n):
-                    skp = S[k, p_]
-                    skq = S[k, q_]
-                    S[k, p_] = c * skp - sn * skq
-                    S[k, q_] = sn * skp + c * skq
-                for k in range(n):
-                    spk = S[p_, k]
-                    sqk = S[q_, k]
-                    S[p_, k] = c * spk - sn * sqk
-                    S[q_, k] = sn * spk + c * sqk
+                jacobi_rotate(S, p_, q_, S, False)
     lam = S[0, 0]
     for i in range(1, n):
         if S[i, i] < lam:
@@ -352,28 +367,9 @@ def sym_eig4_into(A, lam, Q, S):
             break
         for p_ in range(n - 1):
             for q_ in range(p_ + 1, n):
-                apq = S[p_, q_]
-                if apq == 0.0:
+                if S[p_, q_] == 0.0:
                     continue
-                theta = (S[q_, q_] - S[p_, p_]) / (2.0 * apq)
-                t = (1.0 if theta >= 0 else -1.0) / (abs(theta) + np.sqrt(theta * theta + 1.0))
-                c = 1.0 / np.sqrt(t * t + 1.0)
-                sn = t * c
-                for k in range(n):
-                    skp = S[k, p_]
-                    skq = S[k, q_]
-                    S[k, p_] = c * skp - sn * skq
-                    S[k, q_] = sn * skp + c * skq
-                for k in range(n):
-                    spk = S[p_, k]
-                    sqk = S[q_, k]
-                    S[p_, k] = c * spk - sn * sqk
-                    S[q_, k] = sn * spk + c * sqk
-                for k in range(n):
-                    qkp = Q[k, p_]
-                    qkq = Q[k, q_]
-                    Q[k, p_] = c * qkp - sn * qkq
-                    Q[k, q_] = sn * qkp + c * qkq
+                jacobi_rotate(S, p_, q_, Q, True)
     for i in range(n):
         lam[i] = S[i, i]
     # ascending order (insertion sort of the eigenvalues with their columns)
