@@ -42,7 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import _validate as V
-from .._nb import inline_kernel, sym_eig4_into
+from .._nb import inline_kernel, kernel, sym_eig4_into
 from ..errors import ValidationError
 
 __all__ = ["Adaptation", "SoftStart", "project_pseudo_inertia", "pseudo_inertia",
@@ -494,7 +494,8 @@ def _clip_eigs(J, eps, lam, Q, S):
             J[i, j] = acc
 
 
-@inline_kernel
+@kernel  # a call, compiled once for every controller and model: its arguments are
+# plain arrays (inlined, it had doubled the MRAC step's compilation time)
 def project_bodies_into(x, nbody, jmap, jinv, eps, out, pj):
     r"""``out = P(x)``: every body's pseudo-inertia with its eigenvalues clipped at ``eps``
     (the Frobenius-nearest point of ``{J >= eps I}``, body by body); a body whose
@@ -513,7 +514,7 @@ def project_bodies_into(x, nbody, jmap, jinv, eps, out, pj):
         _body_params(J, jinv, off, out)
 
 
-@inline_kernel
+@kernel  # a call, like project_bodies_into
 def physical_update(nbody, jmap, jinv, eps, hstep, x, g, pj):
     r"""Project the update ``g`` (in place) for the physical set
     :math:`S_\epsilon = \{J_i \succeq \epsilon 1\}`.
