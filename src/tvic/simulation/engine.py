@@ -252,13 +252,16 @@ def run(P, Cm, ctl, T, ga, gb, S, cc, cs, L, O, k0, k1):
                 break
             for i in range(n):
                 kq[0, i] = dq[i]
-                S.qs[i] = q[i] + h * dq[i]
-                S.dqs[i] = dq[i] + h * kv[0, i]
-            eval_slot(T, gb, (k + 0.5) * dt)
             for stage in range(1, 4):
-                g = gb if stage < 3 else ga
-                if stage == 3:
+                c = h if stage < 3 else dt
+                for i in range(n):
+                    S.qs[i] = q[i] + c * kq[stage - 1, i]
+                    S.dqs[i] = dq[i] + c * kv[stage - 1, i]
+                if stage == 1:
+                    eval_slot(T, gb, (k + 0.5) * dt)
+                elif stage == 3:
                     eval_slot(T, ga, (k + 1) * dt)
+                g = gb if stage < 3 else ga
                 rho = g.rho if T.has_sched else P.rho
                 ts = (k + 0.5) * dt if stage < 3 else (k + 1) * dt
                 if not plant_accel(P, rho, ts, S.qs, S.dqs, S.tau_hold, S.A0, False, g.te, S,
@@ -266,34 +269,33 @@ def run(P, Cm, ctl, T, ga, gb, S, cc, cs, L, O, k0, k1):
                     return _stop(S, SINGULAR_PLANT, k)
                 for i in range(n):
                     kq[stage, i] = S.dqs[i]
-                if stage < 3:
-                    c = h if stage == 1 else dt
-                    for i in range(n):
-                        S.qs[i] = q[i] + c * kq[stage, i]
-                        S.dqs[i] = dq[i] + c * kv[stage, i]
         else:
-            st = deriv(P, Cm, ctl, T, ga, S, cc, cs, t, q, dq, x, kq[0], kv[0], kx[0], True)
-            if st != OK:
-                return _stop(S, st, k)
-            if _check(S, O, k, 3, S.tau_app):
-                return S.info[0]
-            if logged:
-                _log(P, Cm, ctl, ga, S, L, row, q, dq, x)
-            if k == O.n_steps:
-                break
-            for stage in range(1, 4):
-                c = h if stage < 3 else dt
-                for i in range(n):
-                    S.qs[i] = q[i] + c * kq[stage - 1, i]
-                    S.dqs[i] = dq[i] + c * kv[stage - 1, i]
-                for i in range(p):
-                    S.xs[i] = x[i] + c * kx[stage - 1, i]
-                g = gb if stage < 3 else ga
-                ts = (k + 0.5) * dt if stage < 3 else (k + 1) * dt
-                st = deriv(P, Cm, ctl, T, g, S, cc, cs, ts, S.qs, S.dqs, S.xs, kq[stage],
-                           kv[stage], kx[stage], False)
+            # the four stages share one call site of the closed loop (each inlined site
+            # costs compilation time); the first also checks and logs
+            for stage in range(4):
+                if stage == 0:
+                    qa, dqa, xa, g, ts = q, dq, x, ga, t
+                else:
+                    c = h if stage < 3 else dt
+                    for i in range(n):
+                        S.qs[i] = q[i] + c * kq[stage - 1, i]
+                        S.dqs[i] = dq[i] + c * kv[stage - 1, i]
+                    for i in range(p):
+                        S.xs[i] = x[i] + c * kx[stage - 1, i]
+                    qa, dqa, xa = S.qs, S.dqs, S.xs
+                    g = gb if stage < 3 else ga
+                    ts = (k + 0.5) * dt if stage < 3 else (k + 1) * dt
+                st = deriv(P, Cm, ctl, T, g, S, cc, cs, ts, qa, dqa, xa, kq[stage], kv[stage],
+                           kx[stage], stage == 0)
                 if st != OK:
                     return _stop(S, st, k)
+                if stage == 0:
+                    if _check(S, O, k, 3, S.tau_app):
+                        return S.info[0]
+                    if logged:
+                        _log(P, Cm, ctl, ga, S, L, row, q, dq, x)
+                    if k == O.n_steps:
+                        return OK
             w = dt / 6.0
             for i in range(p):
                 x[i] += w * (kx[0, i] + 2.0 * kx[1, i] + 2.0 * kx[2, i] + kx[3, i])
