@@ -4,10 +4,14 @@ The engine and the controllers call *generic* compiled functions: the model's dy
 (:func:`mass`, :func:`coriolis`, :func:`gravity`, :func:`bias`, :func:`regressor`) and the
 controller's :func:`step` and :func:`diag`. numba resolves each call while it compiles the
 caller, from the class of the record passed (a model family's constant ``data`` named tuple,
-a controller type's ``consts`` named tuple), to the functions registered for that class,
-and inlines them. So one loop, written once, is compiled per (controller type, model
-family) with no indirect calls, and, because named-tuple types are rebuilt identically in
-every process, the compiled loop is cached on disk.
+a controller type's ``consts`` named tuple), to the functions registered for that class.
+So one loop, written once, is compiled per (controller type, model family) with no
+indirect calls, and, because named-tuple types are rebuilt identically in every process,
+the compiled loop is cached on disk. A controller's ``step`` and ``diag`` are compiled once
+as functions of their own and inlined by LLVM at each call site
+(:data:`tvic._nb.llvm_inline_kernel`): passing their records of arrays by value cost more
+than the 2-DOF arithmetic. A model's kernels are inlined by numba when registered with
+``inline=True`` (small closed forms) and stay calls otherwise (kinematic trees).
 
 Registering (done by :func:`tvic._nb.compile_model_functions` and
 :func:`tvic.controllers.base.Controller`):
@@ -30,8 +34,8 @@ _MODELS: dict = {}
 _CONTROLLERS: dict = {}
 
 
-def _jit(f, inline=False):
-    return nb.njit(cache=True, error_model="numpy", _nrt=False,
+def _jit(f, inline=False, llvm_inline=False):
+    return nb.njit(cache=True, error_model="numpy", _nrt=False, forceinline=llvm_inline,
                    inline="always" if inline else "never")(f)
 
 
@@ -59,7 +63,7 @@ def register_controller(consts_cls, step, diag) -> None:
             raise ValueError(f"controller constants class {consts_cls.__name__} is registered "
                              "twice with different functions")
         return
-    _CONTROLLERS[consts_cls] = (_jit(step), _jit(diag))
+    _CONTROLLERS[consts_cls] = (_jit(step, llvm_inline=True), _jit(diag, llvm_inline=True))
 
 
 def _lookup(registry, typ, what):

@@ -76,6 +76,15 @@ kernel = nb.njit(cache=True, error_model="numpy", _nrt=False)
 #: hot loop): records and arrays are then not passed by value across a call, which on a
 #: 2-DOF step costs more than the arithmetic.
 inline_kernel = nb.njit(cache=True, error_model="numpy", _nrt=False, inline="always")
+#: The same, compiled once as a function of its own and inlined by LLVM into each compiled
+#: caller (``alwaysinline``). numba's IR-level inlining (:data:`inline_kernel`) types the
+#: body again at every call site, which costs about a second per site for a function of a
+#: few hundred lines; LLVM's inliner copies the optimised body instead. Used for the
+#: functions the hot loop calls several times per step whose arguments (records of arrays)
+#: cost more to pass than their arithmetic: the controllers' steps and diagnostics and the
+#: signal evaluator. Measured on the paper run (``benchmarks/bench_paper2r.py``): 1,310 ns
+#: per step as calls, 790 ns inlined.
+llvm_inline_kernel = nb.njit(cache=True, error_model="numpy", _nrt=False, forceinline=True)
 
 _v = types.float64[::1]
 _m = types.float64[:, ::1]

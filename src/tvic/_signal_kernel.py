@@ -1,10 +1,10 @@
 """Compiled evaluator of :class:`tvic.profiles.Signal` (the only one; see that module)."""
 import numpy as np
 
-from ._nb import kernel
+from ._nb import kernel, llvm_inline_kernel
 
 
-@kernel
+@llvm_inline_kernel
 def signal_eval(t, breaks, origins, poly, sins, val, d1, d2):
     seg = 0
     for b in breaks:
