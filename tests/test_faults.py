@@ -106,3 +106,17 @@ def test_a_diverged_run_does_not_pass_the_drift_or_noise_figures():
         fig = _figures(base, "sigma", SimulationResult(dict(sig), status=status), 1e-3)
         assert fig["drift"] == 0.0 and fig["noise_ratio"] == 1.0
         assert fig["drift_pass"] is expect and fig["noise_rmse"] is expect
+
+
+def test_drift_figure_marks_the_runs_that_stopped(tmp_path):
+    from tvic.faults import _plot
+
+    rows = [{"fault": "payload", "law": "plain", "status": "ok", "drift": 0.2, "rmse": 1e-3},
+            {"fault": "payload", "law": "sigma", "status": "diverged", "drift": 0.01,
+             "rmse": 2.0},
+            {"fault": "noise", "law": "plain", "status": "ok", "drift": 0.0, "rmse": 5e-4},
+            {"fault": "noise", "law": "sigma", "status": "ok", "drift": 1e-4, "rmse": np.nan}]
+    suite = {"rows": rows, "base": "paper", "horizon": 1.0}
+    hatched = _plot(suite, tmp_path / "drift.png")
+    assert hatched == [("payload", "sigma")]
+    assert (tmp_path / "drift.png").stat().st_size > 0

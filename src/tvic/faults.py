@@ -373,6 +373,9 @@ def write_report(suite: dict, out) -> Path:
 
 
 def _plot(suite, path):
+    """``drift.png``: the drift and the RMSE of every run, log scales. A run that stopped
+    before its horizon is drawn hatched and pale: its figures cover only the part it ran
+    (they never pass). Returns the ``(fault, law)`` of the hatched bars."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -384,22 +387,39 @@ def _plot(suite, path):
     x = np.arange(len(faults))
     laws = list(dict.fromkeys(r["law"] for r in rows))
     wd = 0.8 / len(laws)
+    hatched = []
     for j, law in enumerate(laws):
-        d = [next((r["drift"] for r in rows if r["fault"] == f and r["law"] == law), np.nan)
-             for f in faults]
-        e = [next((r["rmse"] for r in rows if r["fault"] == f and r["law"] == law), np.nan)
-             for f in faults]
-        ax[0].bar(x + (j - (len(laws) - 1) / 2) * wd, np.maximum(d, 1e-12), wd, label=law)
-        ax[1].bar(x + (j - (len(laws) - 1) / 2) * wd, e, wd, label=law)
-    ax[0].axhline(DRIFT_MAX, color="k", ls="--", lw=1, label=f"pass figure ({DRIFT_MAX:g})")
-    ax[0].set_yscale("log")
+        color = f"C{j}"
+        for i, f in enumerate(faults):
+            r = next((r for r in rows if r["fault"] == f and r["law"] == law), None)
+            if r is None:
+                continue
+            stopped = r["status"] != "ok"
+            style = dict(color=color, alpha=0.35, hatch="//", edgecolor="k") if stopped \
+                else dict(color=color)
+            xi = x[i] + (j - (len(laws) - 1) / 2) * wd
+            for a, v in ((ax[0], r["drift"]), (ax[1], r["rmse"])):
+                if np.isfinite(v):
+                    a.bar(xi, max(v, 1e-12), wd, **style)
+            if stopped:
+                hatched.append((f, law))
+    from matplotlib.patches import Patch
+
+    handles = [Patch(color=f"C{j}", label=law) for j, law in enumerate(laws)]
+    handles.append(Patch(facecolor="w", hatch="//", edgecolor="k",
+                         label="stopped before the horizon (figures of the part run)"))
+    ax[0].axhline(DRIFT_MAX, color="k", ls="--", lw=1)
+    handles.append(plt.Line2D([], [], color="k", ls="--", lw=1,
+                              label=f"drift pass figure ({DRIFT_MAX:g})"))
     ax[0].set_ylabel("drift over the last half / |rho|")
     ax[1].set_ylabel("position RMSE [rad]")
     for a in ax:
+        a.set_yscale("log")
         a.set_xticks(x)
         a.set_xticklabels(faults, rotation=45, ha="right")
-        a.legend(fontsize=8)
+    ax[0].legend(handles=handles, fontsize=8)
     fig.suptitle(f"Fault suite: {suite['base']}, {suite['horizon']:g} s")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+    return hatched
