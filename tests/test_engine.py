@@ -271,3 +271,50 @@ def test_scipy_method_keeps_partial_results_within_its_budget():
     np.testing.assert_allclose(ok.q, rk.q, atol=1e-6)  # RK4 at 1 ms is within 1.2e-7 rad here
     late = SC.run(SC.mrac(), horizon=0.5, method="scipy", max_seconds=1e-3)
     assert late.status == "failed" and "wall-clock" in late.message and late.n_samples >= 1
+
+
+class _Captured(Exception):
+    pass
+
+
+@pytest.mark.parametrize("control", ["continuous", "sampled"])
+def test_per_joint_settings_reuse_the_compiled_loop(monkeypatch, control):
+    """Settings given per joint or as one number hand the loop records of the same numba
+    types (a read-only or differently laid-out array would compile the loop again)."""
+    import numba
+
+    import tvic.simulation as S
+    from tvic.simulation import PlantEffects
+
+    types = []
+
+    def capture(*args):
+        types.append(tuple(numba.typeof(a) for a in args[:11]))
+        raise _Captured
+
+    monkeypatch.setattr(S.E, "run", capture)
+    ctrl = MRAC.paper(PLANT)
+    kw = dict(control=control, control_period=2e-3) if control == "sampled" else {}
+
+    def types_of(chain, effects, bounds, c=ctrl):
+        with pytest.raises(_Captured):
+            simulate(PLANT, c, SC.task, LOAD, horizon=0.01, chain=Chain(chain),
+                     effects=effects, bounds=bounds, **kw)
+        return types[-1]
+
+    sat = (Saturation(40.0),) if control == "continuous" else \
+        (GaussianNoise(1e-3, 1e-2, seed=1), RateLimit(400.0), Saturation(40.0))
+    sat_j = (Saturation([40.0, 15.0]),) if control == "continuous" else \
+        (GaussianNoise([1e-3, 2e-3], [1e-2, 5e-3], seed=1), RateLimit([400.0, 200.0]),
+         Saturation([40.0, 15.0]))
+    scalar = types_of(sat, PlantEffects(0.1, 0.2), Bounds(q=10.0, tau=1e4))
+    per_joint = types_of(sat_j, PlantEffects([0.1, 0.2], [0.2, 0.3]),
+                         Bounds(q=[10.0, 20.0], tau=[1e4, 2e4]))
+    # a user's read-only arrays (here the gains' parameters and Gamma) change nothing either
+    ro_rho, ro_gamma = PLANT.parameters().copy(), 80.0 * np.eye(3)
+    ro_rho.flags.writeable = ro_gamma.flags.writeable = False
+    read_only = types_of(sat, PlantEffects(0.1, 0.2), Bounds(q=10.0, tau=1e4),
+                         MRAC(PLANT, 0.04, ro_gamma, gain_rho=ro_rho))
+    assert len(types) == 3
+    for a, b, c in zip(scalar, per_joint, read_only):
+        assert a == b == c, (a, b, c)

@@ -87,11 +87,11 @@ class Bounds:
 
         def one(name, value, default, size):
             if value is None:
-                return np.ascontiguousarray(np.broadcast_to(default, (size,)), dtype=float)
+                return np.array(np.broadcast_to(default, (size,)), dtype=float)  # writable
             a = np.atleast_1d(V.array(f"bounds.{name}", value))
             if a.size not in (1, size) or np.any(~(a > 0)):
                 raise ValidationError(f"bounds.{name}", f"a number > 0 or {size} numbers > 0", value)
-            return np.ascontiguousarray(np.broadcast_to(a, (size,)), dtype=float)
+            return np.array(np.broadcast_to(a, (size,)), dtype=float)
 
         eff, vel = limits("effort_limits"), limits("velocity_limits")
         rmax = float(np.max(np.abs(plant.parameters()), initial=0.0))
@@ -219,6 +219,21 @@ def _state(n: int, p: int, q0, dq0, x0) -> State:
                  z(4, dtype=np.int64), z(2), z(1, dtype=np.int64))
 
 
+def _writable(rec):
+    """``rec`` (a record: nested named tuples of arrays and numbers) with every read-only
+    array replaced by a writable copy. A read-only array is another numba type, for which
+    the whole loop would be compiled again (a minute on 2 cores): a user's array or a
+    broadcast view must not decide that."""
+    if isinstance(rec, np.ndarray):
+        return rec if rec.flags.writeable else rec.copy()
+    if isinstance(rec, tuple):
+        vals = [_writable(v) for v in rec]
+        if all(a is b for a, b in zip(vals, rec)):
+            return rec
+        return type(rec)(*vals) if hasattr(rec, "_fields") else tuple(vals)
+    return rec
+
+
 class ClosedLoop:
     """The constant parts of one closed loop (plant, controller, task, load, chain), built
     once; :meth:`workspace` makes the mutable records of one run (one per thread)."""
@@ -239,21 +254,23 @@ class ClosedLoop:
         D = task.damping.signal if task.damping is not None else Constant(np.zeros((n, n))).signal
         sched = plant_params.signal if plant_params is not None else \
             Constant(plant.parameters()).signal
-        self.T = TaskRec(task.trajectory.signal.arrays(), task.stiffness.signal.arrays(),
-                         D.arrays(), task.damping is not None, load.signal.arrays(),
-                         sched.arrays(), plant_params is not None)
-        self.rho_p = np.ascontiguousarray(plant.parameters(), dtype=float)
+        self.T = _writable(TaskRec(task.trajectory.signal.arrays(),
+                                   task.stiffness.signal.arrays(), D.arrays(),
+                                   task.damping is not None, load.signal.arrays(),
+                                   sched.arrays(), plant_params is not None))
+        self.rho_p = np.array(plant.parameters(), dtype=float)
         self.period = period
-        self.chain_consts = chain.consts(n, period)
+        self.chain_consts = _writable(chain.consts(n, period))
 
     def workspace(self, q0, dq0, x0):
         """``(P, Cm, ctl, ga, gb, S, cs)``: the mutable records of a run."""
         pc, cm, cc = self._pc, self._cm, self._cc
-        P = PlantRec(pc.data, pc.make_work(), self.rho_p, *self.effects, np.zeros((3, self.n)))
+        P = _writable(PlantRec(pc.data, pc.make_work(), self.rho_p, *self.effects,
+                               np.zeros((3, self.n))))
         # one model scratch when plant and controller share the compiled model (its caches,
         # such as the 2R's trigonometry at the current q, then serve both)
-        Cm = ModelRec(cm.data, P.work if cm is pc else cm.make_work())
-        ctl = CtlRec(cc.consts, cc.make_work(), bool(cc.acc_feedback))
+        Cm = _writable(ModelRec(cm.data, P.work if cm is pc else cm.make_work()))
+        ctl = _writable(CtlRec(cc.consts, cc.make_work(), bool(cc.acc_feedback)))
         ga, gb = _slot(self.n, self.p_plant, self.rho_p), _slot(self.n, self.p_plant, self.rho_p)
         S = _state(self.n, self.p, q0, dq0, x0)
         return P, Cm, ctl, ga, gb, S, self.chain.new_state(self.n)

@@ -50,7 +50,9 @@ def _per_joint(name, value, n, *, positive=True):
         raise ValidationError(name, f"a number or {n} numbers (one per joint)", value)
     if positive and np.any(a <= 0):
         raise ValidationError(name, "numbers > 0", value)
-    return np.ascontiguousarray(np.broadcast_to(a, (n,)), dtype=float)
+    # a writable copy: a read-only array is another numba type, and the loop would be
+    # compiled again for it
+    return np.array(np.broadcast_to(a, (n,)), dtype=float)
 
 
 def _seed(value):

@@ -35,7 +35,7 @@ def _per_joint(name, value, n):
     a = np.atleast_1d(V.array(name, value))
     if a.size not in (1, n) or a.ndim != 1 or np.any(a < 0):
         raise ValidationError(name, f"a number >= 0 or {n} numbers >= 0", value)
-    return np.ascontiguousarray(np.broadcast_to(a, (n,)), dtype=float)
+    return np.array(np.broadcast_to(a, (n,)), dtype=float)  # writable (see chain._per_joint)
 
 
 @dataclass(frozen=True)
