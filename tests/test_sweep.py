@@ -429,3 +429,20 @@ def test_panda_batched_runs_equal_single_runs():
         ref = window_metrics(res, 0.0, math.inf)
         for k in ("rmse_e", "peak_e", "rmse_tau", "peak_tau"):
             np.testing.assert_allclose(rec.metrics["all"][k], ref[k], rtol=1e-12, atol=1e-15)
+
+
+def test_batches_run_with_one_blas_thread_and_restore_it():
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    def blas():
+        return sorted(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
+
+    s = spec_of(small(gammas=(0.04,), Gammas=(10.0, 80.0)))
+    with threadpool_limits(limits=2, user_api="blas"):
+        before = blas()
+        during = []
+        run_batch(s.runs, s.base_dir, threads=2, on_record=lambda rec: during.append(blas()))
+        after = blas()
+    assert before and all(n == 2 for n in before)   # the libraries numpy and scipy loaded
+    assert len(during) == 2 and all(d == [1] * len(before) for d in during)
+    assert after == before

@@ -134,7 +134,20 @@ def run_batch(runs, base_dir, threads: int = 1, stop: threading.Event | None = N
     A KeyboardInterrupt in the calling thread sets ``stop`` (the running runs stop at their
     next chunk), waits for the threads and re-raises; the records passed to ``on_record``
     before it are complete.
+
+    While it runs, the BLAS libraries use one thread (``threadpoolctl``): the runs' own
+    BLAS calls are small (Cholesky and eigenvalue checks of a few matrices), and OpenBLAS's
+    worker threads, which keep spinning after each call, otherwise took the cores the runs'
+    threads need (the Panda sweep on 2 threads: 1.4x the serial rate with them, 1.85x
+    without).
     """
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _run_batch(runs, base_dir, threads, stop, on_record)
+
+
+def _run_batch(runs, base_dir, threads, stop, on_record):
     runs = list(runs)
     base_dir = Path(base_dir)
     stop = stop if stop is not None else threading.Event()
