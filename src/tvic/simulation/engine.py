@@ -221,81 +221,64 @@ def run(P, Cm, ctl, T, ga, gb, S, cc, cs, L, O, k0, k1):
         t = k * dt
         logged = k % L.every == 0
         row = k // L.every
-        if O.sampled:
-            eval_slot(T, ga, t)
-            is_tick = k % O.hold == 0
-            if is_tick:
-                st = tick(Cm, ctl, ga, S, cc, cs, t, q, dq, x, S.ddq_meas, O.hold * dt)
-                if st != OK:
-                    return _stop(S, st, k)
-            rho = ga.rho if T.has_sched else P.rho
-            for i in range(n):
-                S.tau_app[i] = S.tau_hold[i]
-            if not plant_accel(P, rho, t, q, dq, S.tau_hold, S.A0, False, ga.te, S, kv[0]):
-                return _stop(S, SINGULAR_PLANT, k)
-            if _check(S, O, k, 3, S.tau_app):
-                return S.info[0]
-            if logged:
-                # diagnostics at the true state and the state before this tick's update:
-                # the controller's work from a step there (the tick's own when it saw the
-                # true state)
-                if O.diag_step or not is_tick:
-                    st = D.step(ctl.consts, ctl.work, Cm.data, Cm.work, t, q, dq,
-                                     ga.ref, S.x_log, ga.te, S.tau, S.A, S.dx2)
-                    if st != 0:
-                        S.info[2] = st
-                        return _stop(S, CONTROLLER, k)
-                _log(P, Cm, ctl, ga, S, L, row, q, dq, S.x_log)
-            for i in range(n):
-                S.ddq_meas[i] = kv[0, i]
-            if k == O.n_steps:
-                break
-            for i in range(n):
-                kq[0, i] = dq[i]
-            for stage in range(1, 4):
+        is_tick = O.sampled and k % O.hold == 0
+        # the four RK4 stages share one call site of the closed loop (continuous) or of the
+        # plant (sampled): each inlined site costs compilation time. The first stage also
+        # runs the controller's tick (sampled), checks the torque and logs.
+        for stage in range(4):
+            if stage == 0:
+                qa, dqa, xa, g, ts = q, dq, x, ga, t
+            else:
                 c = h if stage < 3 else dt
                 for i in range(n):
                     S.qs[i] = q[i] + c * kq[stage - 1, i]
                     S.dqs[i] = dq[i] + c * kv[stage - 1, i]
-                if stage == 1:
-                    eval_slot(T, gb, (k + 0.5) * dt)
-                elif stage == 3:
-                    eval_slot(T, ga, (k + 1) * dt)
+                if not O.sampled:
+                    for i in range(p):
+                        S.xs[i] = x[i] + c * kx[stage - 1, i]
+                qa, dqa, xa = S.qs, S.dqs, S.xs
                 g = gb if stage < 3 else ga
-                rho = g.rho if T.has_sched else P.rho
                 ts = (k + 0.5) * dt if stage < 3 else (k + 1) * dt
-                if not plant_accel(P, rho, ts, S.qs, S.dqs, S.tau_hold, S.A0, False, g.te, S,
+            if O.sampled:
+                eval_slot(T, g, ts)
+                if is_tick and stage == 0:
+                    st = tick(Cm, ctl, ga, S, cc, cs, t, q, dq, x, S.ddq_meas, O.hold * dt)
+                    if st != OK:
+                        return _stop(S, st, k)
+                rho = g.rho if T.has_sched else P.rho
+                if not plant_accel(P, rho, ts, qa, dqa, S.tau_hold, S.A0, False, g.te, S,
                                    kv[stage]):
                     return _stop(S, SINGULAR_PLANT, k)
                 for i in range(n):
-                    kq[stage, i] = S.dqs[i]
-        else:
-            # the four stages share one call site of the closed loop (each inlined site
-            # costs compilation time); the first also checks and logs
-            for stage in range(4):
+                    kq[stage, i] = dqa[i]
                 if stage == 0:
-                    qa, dqa, xa, g, ts = q, dq, x, ga, t
-                else:
-                    c = h if stage < 3 else dt
                     for i in range(n):
-                        S.qs[i] = q[i] + c * kq[stage - 1, i]
-                        S.dqs[i] = dq[i] + c * kv[stage - 1, i]
-                    for i in range(p):
-                        S.xs[i] = x[i] + c * kx[stage - 1, i]
-                    qa, dqa, xa = S.qs, S.dqs, S.xs
-                    g = gb if stage < 3 else ga
-                    ts = (k + 0.5) * dt if stage < 3 else (k + 1) * dt
+                        S.tau_app[i] = S.tau_hold[i]
+            else:
                 st = deriv(P, Cm, ctl, T, g, S, cc, cs, ts, qa, dqa, xa, kq[stage], kv[stage],
                            kx[stage], stage == 0)
                 if st != OK:
                     return _stop(S, st, k)
-                if stage == 0:
-                    if _check(S, O, k, 3, S.tau_app):
-                        return S.info[0]
-                    if logged:
-                        _log(P, Cm, ctl, ga, S, L, row, q, dq, x)
-                    if k == O.n_steps:
-                        return OK
+            if stage == 0:
+                if _check(S, O, k, 3, S.tau_app):
+                    return S.info[0]
+                if logged:
+                    if O.sampled and (O.diag_step or not is_tick):
+                        # diagnostics at the true state and the state before this tick's
+                        # update: the controller's work from a step there (the tick's own
+                        # when it saw the true state)
+                        st = D.step(ctl.consts, ctl.work, Cm.data, Cm.work, t, q, dq,
+                                    ga.ref, S.x_log, ga.te, S.tau, S.A, S.dx2)
+                        if st != 0:
+                            S.info[2] = st
+                            return _stop(S, CONTROLLER, k)
+                    _log(P, Cm, ctl, ga, S, L, row, q, dq, S.x_log if O.sampled else x)
+                if O.sampled:
+                    for i in range(n):
+                        S.ddq_meas[i] = kv[0, i]
+                if k == O.n_steps:
+                    return OK
+        if not O.sampled:
             w = dt / 6.0
             for i in range(p):
                 x[i] += w * (kx[0, i] + 2.0 * kx[1, i] + 2.0 * kx[2, i] + kx[3, i])
