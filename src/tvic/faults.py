@@ -417,9 +417,10 @@ def _plot(suite, path):
         a.set_yscale("log")
         a.set_xticks(x)
         a.set_xticklabels(faults, rotation=45, ha="right")
-    ax[0].legend(handles=handles, fontsize=8)
+    # below the panels: inside, it covered the tallest bars
+    fig.legend(handles=handles, fontsize=8, loc="lower center", ncol=len(handles))
     fig.suptitle(f"Fault suite: {suite['base']}, {suite['horizon']:g} s")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return hatched
