@@ -18,7 +18,7 @@ demo: install
 	$(BIN)/tvic reproduce --out results/paper --overwrite
 
 test: install-all
-	$(BIN)/python -m pytest -q -ra
+	$(BIN)/python -m pytest -q -ra -n auto --maxprocesses 4 --dist loadfile
 
 bench: install
 	$(BIN)/python benchmarks/bench_paper2r.py
