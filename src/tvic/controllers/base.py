@@ -108,6 +108,14 @@ def check_spd_profile(name: str, profile: Profile, t_end: float | None = None,
     """
     bps = profile.breakpoints
     end = float(t_end) if t_end is not None else (float(bps.max()) + 2.0 if bps.size else 2.0)
+    # the check is a function of the profile's signal (the one evaluator of every profile,
+    # tvic.profiles.Signal), the end and the grid: a passed check is remembered by content,
+    # so a sweep's runs, which rebuild equal tasks, check each schedule once
+    sig = profile.signal
+    key = (tuple(sig.shape), end, int(n_samples)) + tuple(
+        (a.shape, a.tobytes()) for a in (sig.breaks, sig.origins, sig.poly, sig.sins))
+    if key in _SPD_PASSED:
+        return
     ts = np.concatenate([np.linspace(0.0, end, n_samples), bps, np.nextafter(bps, np.inf)])
     ts = np.unique(ts[(ts >= 0) & np.isfinite(ts)])
     vals = profile.sample(ts)
@@ -125,6 +133,13 @@ def check_spd_profile(name: str, profile: Profile, t_end: float | None = None,
         k = int(np.argmin(lam))
         raise ValidationError(name, "a positive-definite matrix at every time",
                               f"smallest eigenvalue {lam[k]:.4g} at t = {ts[k]:.6g} s") from None
+    if len(_SPD_PASSED) >= 1024:
+        _SPD_PASSED.clear()
+    _SPD_PASSED.add(key)
+
+
+#: Keys of the passed :func:`check_spd_profile` checks (bounded; see there).
+_SPD_PASSED: set = set()
 
 
 @dataclass(frozen=True, eq=False)
@@ -234,12 +249,38 @@ def compile_for(pyfunc, arg_values, restype):
     function, so loops that receive it stay cacheable). Memoised per signature."""
     import numba as nb
 
+    # numba's typeof of records of arrays costs about 70 us per argument: a run's records
+    # are first looked up by a cheaper fingerprint that tells apart everything typeof does
+    fkey = (pyfunc, restype, tuple(_fingerprint(a) for a in arg_values))
+    f = _BY_FINGERPRINT.get(fkey)
+    if f is not None:
+        return f
     sig = restype(*(nb.typeof(a) for a in arg_values))
     key = (pyfunc, str(sig))
     f = _COMPILED.get(key)
     if f is None:
         f = _COMPILED[key] = (nb.njit(sig, cache=True, error_model="numpy", _nrt=False)(pyfunc),)
+    _BY_FINGERPRINT[fkey] = f
     return f
+
+
+_BY_FINGERPRINT: dict = {}
+
+
+def _fingerprint(v):
+    """What numba's type of ``v`` depends on, for the records a controller passes: arrays by
+    dimension, dtype, layout, alignment and writability; tuples by class and items; numbers
+    and booleans by Python type; anything else by its numba type itself."""
+    if isinstance(v, np.ndarray):
+        f = v.flags
+        return (v.ndim, v.dtype.str, f.c_contiguous, f.f_contiguous, f.aligned, f.writeable)
+    if isinstance(v, tuple):
+        return (type(v),) + tuple(_fingerprint(x) for x in v)
+    if type(v) in (bool, int, float, np.bool_, np.int64, np.float64):
+        return type(v)
+    import numba as nb
+
+    return nb.typeof(v)
 
 
 class Controller:
