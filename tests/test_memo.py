@@ -23,7 +23,8 @@ def _array(dtype, shape, order, step, writeable):
 arrays = st.builds(_array, st.sampled_from(["f8", "f4", "i8", "c16", "?"]),
                    st.lists(st.integers(0, 3), min_size=0, max_size=3).map(tuple),
                    st.sampled_from("CF"), st.integers(1, 2), st.booleans())
-values = st.recursive(arrays | st.floats(allow_nan=False) | st.integers(-5, 5) | st.booleans(),
+values = st.recursive(arrays | st.floats(allow_nan=False) | st.integers(-5, 5) | st.booleans()
+                      | st.integers(2**63 - 2, 2**64 - 1) | st.sampled_from([np.float64(1.0), np.int64(2)]),
                       lambda inner: st.lists(inner, max_size=3).map(tuple), max_leaves=6)
 
 

@@ -276,7 +276,9 @@ def _fingerprint(v):
         return (v.ndim, v.dtype.str, f.c_contiguous, f.f_contiguous, f.aligned, f.writeable)
     if isinstance(v, tuple):
         return (type(v),) + tuple(_fingerprint(x) for x in v)
-    if type(v) in (bool, int, float, np.bool_, np.int64, np.float64):
+    if type(v) is int:  # numba: int64, or uint64 beyond its range
+        return (int, -2**63 <= v < 2**63)
+    if type(v) in (bool, float, np.bool_, np.int64, np.float64):
         return type(v)
     import numba as nb
 
