@@ -127,11 +127,15 @@ def test_keep_signals_must_be_a_bool(paper):
 
 
 def test_last_sample_survives_a_final_chunk_that_logs_nothing(paper):
-    # 2.5 s logged every 1.5 s: rows at 0 and 1.5 s from the first chunk (2048 steps); the
-    # second chunk (2048 .. 2500) logs no row, so the kept sample is the carried one
+    # 2.5 s logged every 1.5 s: rows at 0 and 1.5 s from the first chunk (2048 steps with
+    # a progress callback); the second chunk (2048 .. 2500) logs no row, so the kept
+    # sample is the carried one
     ctrl = paper.mrac()
+    seen = []
     full = paper.run(ctrl, horizon=2.5, log_every=1500)
-    lean = paper.run(ctrl, horizon=2.5, log_every=1500, keep_signals=False)
+    lean = paper.run(ctrl, horizon=2.5, log_every=1500, keep_signals=False,
+                     progress=lambda k, n: seen.append(k))
+    assert seen == [0, 2048, 2500]
     assert full.signals["t"].tolist() == [0.0, 1.5]
     assert lean.signals["t"].tolist() == [1.5]
     for k, v in full.signals.items():

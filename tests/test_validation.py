@@ -50,7 +50,9 @@ def test_gamma_matrix_shape(shape):
 @FAST
 @given(hnp.arrays(np.float64, (2, 2), elements=st.floats(-5, 5)))
 def test_target_inertia_must_be_spd(H):
-    ok = np.allclose(H, H.T) and np.linalg.eigvalsh(0.5 * (H + H.T))[0] > 0
+    # the documented rule: symmetric to 1e-9 of max(1, |H|_max), positive definite
+    sym = np.abs(H - H.T).max() <= 1e-9 * max(1.0, np.abs(H).max())
+    ok = sym and np.linalg.eigvalsh(0.5 * (H + H.T))[0] > 0
     if ok:
         ModelBased(PLANT, PLANT.parameters(), H=H)
     else:

@@ -63,7 +63,38 @@ def register_controller(consts_cls, step, diag) -> None:
             raise ValueError(f"controller constants class {consts_cls.__name__} is registered "
                              "twice with different functions")
         return
-    _CONTROLLERS[consts_cls] = (_jit(step, llvm_inline=True), _jit(diag, llvm_inline=True))
+    _CONTROLLERS[consts_cls] = (_jit(step, llvm_inline=True), _jit(diag, llvm_inline=True),
+                                _fixed_step(_jit(step, inline=True)),
+                                _fixed_diag(_jit(diag, inline=True)))
+
+
+def _fixed_step(f):
+    """``step`` behind fixed-shape views of its arguments (:mod:`tvic._static`), for a loop
+    compiled for one configuration. The step is inlined into this function at numba's
+    level, so its loops see the sizes as constants when LLVM first optimises them. Passed
+    in through the loop alone, the sizes arrive too late: LLVM inlines an already
+    optimised body, compiled for any size (the paper run, measured: 540-610 ns per step so,
+    408-416 with this wrapper)."""
+    from ._static import fixed
+
+    def step_fixed(c, w, md, mw, t, q, dq, ref, x, tau_e, tau, A, dx, tk):
+        return f(c, fixed(w, tk[0]), fixed(md, tk[1]), fixed(mw, tk[2]), t,
+                 fixed(q, tk[3]), fixed(dq, tk[3]), fixed(ref, tk[4]), fixed(x, tk[5]),
+                 fixed(tau_e, tk[3]), fixed(tau, tk[3]), fixed(A, tk[6]), fixed(dx, tk[5]))
+
+    return _jit(step_fixed, llvm_inline=True)
+
+
+def _fixed_diag(f):
+    """``diag`` behind fixed-shape views of its arguments (see :func:`_fixed_step`)."""
+    from ._static import fixed
+
+    def diag_fixed(c, w, md, mw, q, dq, ref, x, Mp, rho_p, out, tk):
+        return f(c, fixed(w, tk[0]), fixed(md, tk[1]), fixed(mw, tk[2]),
+                 fixed(q, tk[3]), fixed(dq, tk[3]), fixed(ref, tk[4]), fixed(x, tk[5]),
+                 fixed(Mp, tk[6]), fixed(rho_p, tk[7]), fixed(out, tk[8]))
+
+    return _jit(diag_fixed, llvm_inline=True)
 
 
 def _lookup(registry, typ, what):
@@ -98,13 +129,14 @@ def regressor(md, mw, q, dq, w, a, Y):
     raise NotImplementedError("tvic._dispatch functions are called from compiled code")
 
 
-def step(c, w, md, mw, t, q, dq, ref, x, tau_e, tau, A, dx):
-    """The controller's law at one instant; returns a status code."""
+def step(c, w, md, mw, t, q, dq, ref, x, tau_e, tau, A, dx, tk):
+    """The controller's law at one instant; returns a status code. ``tk``: None, or the
+    fixed-shape tokens of a specialised loop (:func:`_fixed_step`)."""
     raise NotImplementedError("tvic._dispatch functions are called from compiled code")
 
 
-def diag(c, w, md, mw, q, dq, ref, x, Mp, rho_p, out):
-    """The controller's logged diagnostics."""
+def diag(c, w, md, mw, q, dq, ref, x, Mp, rho_p, out, tk):
+    """The controller's logged diagnostics (``tk`` as in :func:`step`)."""
     raise NotImplementedError("tvic._dispatch functions are called from compiled code")
 
 
@@ -139,14 +171,24 @@ def _ol_regressor(md, mw, q, dq, w, a, Y):
 
 
 @overload(step, inline="always")
-def _ol_step(c, w, md, mw, t, q, dq, ref, x, tau_e, tau, A, dx):
-    f = _lookup(_CONTROLLERS, c, "controller step")[0]
-    return lambda c, w, md, mw, t, q, dq, ref, x, tau_e, tau, A, dx: f(
-        c, w, md, mw, t, q, dq, ref, x, tau_e, tau, A, dx)
+def _ol_step(c, w, md, mw, t, q, dq, ref, x, tau_e, tau, A, dx, tk):
+    fns = _lookup(_CONTROLLERS, c, "controller step")
+    if isinstance(tk, nb.types.NoneType):
+        f = fns[0]
+        return lambda c, w, md, mw, t, q, dq, ref, x, tau_e, tau, A, dx, tk: f(
+            c, w, md, mw, t, q, dq, ref, x, tau_e, tau, A, dx)
+    g = fns[2]
+    return lambda c, w, md, mw, t, q, dq, ref, x, tau_e, tau, A, dx, tk: g(
+        c, w, md, mw, t, q, dq, ref, x, tau_e, tau, A, dx, tk)
 
 
 @overload(diag, inline="always")
-def _ol_diag(c, w, md, mw, q, dq, ref, x, Mp, rho_p, out):
-    f = _lookup(_CONTROLLERS, c, "controller diagnostics")[1]
-    return lambda c, w, md, mw, q, dq, ref, x, Mp, rho_p, out: f(
-        c, w, md, mw, q, dq, ref, x, Mp, rho_p, out)
+def _ol_diag(c, w, md, mw, q, dq, ref, x, Mp, rho_p, out, tk):
+    fns = _lookup(_CONTROLLERS, c, "controller diagnostics")
+    if isinstance(tk, nb.types.NoneType):
+        f = fns[1]
+        return lambda c, w, md, mw, q, dq, ref, x, Mp, rho_p, out, tk: f(
+            c, w, md, mw, q, dq, ref, x, Mp, rho_p, out)
+    g = fns[3]
+    return lambda c, w, md, mw, q, dq, ref, x, Mp, rho_p, out, tk: g(
+        c, w, md, mw, q, dq, ref, x, Mp, rho_p, out, tk)

@@ -25,6 +25,7 @@ from .. import _validate as V
 from ..errors import ValidationError
 from ..models.base import ManipulatorModel
 from .. import _dispatch as D
+from .._static import static
 from . import laws
 from .base import NONFINITE_INPUT, NONFINITE_OUTPUT, OK, Controller, register, write_diag
 
@@ -41,6 +42,9 @@ class ModelBasedConsts(NamedTuple):
     dgamma: float            #: gamma of (32)
     damping_rho: np.ndarray  #: parameters of M in (32), (p,)
     alpha: float             #: alpha of Remark 1's V
+
+    #: fields that select code paths (:mod:`tvic._static`)
+    STATIC = ("h_model", "d_thm2")
 
 
 class ModelBasedWork(NamedTuple):
@@ -62,7 +66,7 @@ def _step(c, w, md, mw, t, q, dq, ref, x, tau_e, tau, A, dx):
     D.mass(md, mw, q, c.model_rho, w.Mh)
     D.coriolis(md, mw, q, dq, c.model_rho, w.Ch)
     D.gravity(md, mw, q, c.model_rho, w.Nh)
-    if c.d_thm2:
+    if static(c.d_thm2):
         D.mass(md, mw, q, c.damping_rho, w.Md)
         laws.theorem2_damping(c.dgamma, ref.K, w.Md, w.D)
     else:
@@ -75,7 +79,7 @@ def _step(c, w, md, mw, t, q, dq, ref, x, tau_e, tau, A, dx):
         for j in range(n):
             if not (np.isfinite(w.Mh[i, j]) and np.isfinite(w.Ch[i, j])):
                 return NONFINITE_INPUT
-    if c.h_model:
+    if static(c.h_model):
         laws.model_based_law(w.e, w.de, ref.dqd, ref.ddqd, ref.K, w.D, w.Mh, w.Mh, w.Ch, w.Nh,
                              tau, A)
     else:
@@ -89,7 +93,7 @@ def _step(c, w, md, mw, t, q, dq, ref, x, tau_e, tau, A, dx):
 
 def _diag(c, w, md, mw, q, dq, ref, x, Mp, rho_p, out):
     """Remark 1's V with this controller's H and alpha, and D; s and K_D do not apply."""
-    if c.h_model:
+    if static(c.h_model):
         V = laws.remark1_lyapunov(c.alpha, w.e, w.de, w.Mh, ref.K, w.D)
     else:
         V = laws.remark1_lyapunov(c.alpha, w.e, w.de, c.H, ref.K, w.D)

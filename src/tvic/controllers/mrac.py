@@ -38,6 +38,7 @@ from .._nb import inline_kernel, sym_min_eig
 from ..errors import ValidationError
 from ..models.base import ManipulatorModel
 from .. import _dispatch as D
+from .._static import static
 from . import laws
 from . import adaptation as AD
 from .adaptation import Adaptation, SoftStart
@@ -75,6 +76,13 @@ class MRACConsts(NamedTuple):
     jmap: np.ndarray        #: the map pi_i -> J_i as ten 4 x 4 matrices, (10, 4, 4)
     jinv: np.ndarray        #: its inverse on symmetric matrices, (10, 4, 4)
     peps: float             #: floor on the pseudo-inertias' eigenvalues
+    robust: bool            #: any robust option of the update is on (else it is skipped)
+    soft: bool              #: the soft start is on (ramp > 0)
+
+    #: fields that select code paths (:mod:`tvic._static`): a specialised loop compiles
+    #: only the branches its configuration takes
+    STATIC = ("gdiag", "lambda_dot", "adapt", "force_comp", "from_estimate", "proj",
+              "robust", "soft")
 
 
 class MRACWork(NamedTuple):
@@ -107,31 +115,31 @@ def _step(c, w, md, mw, t, q, dq, ref, x, tau_e, tau, A, dx):
     Mg, Cg, Minv, KD, S = w.mat[0], w.mat[1], w.mat[2], w.mat[3], w.mat[4]
     t1, t2, e, de, dqr, ddqr, s = w.vec[0], w.vec[1], w.vec[2], w.vec[3], w.vec[4], w.vec[5], w.vec[6]
     xe = x
-    if c.proj == 1:
+    if static(c.proj) == 1:
         xe = w.pv[3]
         AD.clip_into(x, c.lo, c.hi, xe)
-    elif c.proj == 2:
+    elif static(c.proj) == 2:
         xe = w.pv[3]
         AD.project_bodies_into(x, c.nbody, c.jmap, c.jinv, c.peps, xe, w.pj)
-    rho = xe if c.from_estimate else c.gain_rho
+    rho = xe if static(c.from_estimate) else c.gain_rho
     D.mass(md, mw, q, rho, Mg)
     D.coriolis(md, mw, q, dq, rho, Cg)
     if not (_finite_matrix(Mg) and _finite_matrix(Cg)):
         return NONFINITE_INPUT
-    if c.from_estimate:
+    if static(c.from_estimate):
         laws.shift_to_floor(Mg, c.floor, S)
-    if not laws.mrac_reference(c.gamma, c.lambda_dot, q, dq, ref.qd, ref.dqd, ref.ddqd, Mg, Cg,
+    if not laws.mrac_reference(c.gamma, static(c.lambda_dot), q, dq, ref.qd, ref.dqd, ref.ddqd, Mg, Cg,
                                Minv, w.work, t1, t2, e, de, dqr, ddqr, s):
         return SINGULAR_GAIN
     D.regressor(md, mw, q, dq, dqr, ddqr, w.Y)
-    ok = laws.mrac_output(c.gamma, c.adapt, c.force_comp, ref.K, Mg, Cg, w.Y, xe, s, tau_e,
-                          c.Ginv, c.gdiag, KD, w.pv[0], tau, dx)
-    if c.adapt:
-        AD.robust_update(c.proj, c.lo, c.hi, c.sigma, c.emod, c.dz, c.center, c.hstep, c.Ginv,
-                         c.gdiag, x, s, dx, w.pv[2])
-        if c.proj == 2:
+    ok = laws.mrac_output(c.gamma, static(c.adapt), static(c.force_comp), ref.K, Mg, Cg, w.Y, xe, s, tau_e,
+                          c.Ginv, static(c.gdiag), KD, w.pv[0], tau, dx)
+    if static(c.adapt) and static(c.robust):
+        AD.robust_update(static(c.proj), c.lo, c.hi, c.sigma, c.emod, c.dz, c.center, c.hstep,
+                         c.Ginv, static(c.gdiag), x, s, dx, w.pv[2])
+        if static(c.proj) == 2:
             AD.physical_update(c.nbody, c.jmap, c.jinv, c.peps, c.hstep, x, dx, w.pj)
-    if c.ramp > 0.0:
+    if static(c.soft):
         r = AD.soft_start_factor(t, c.ramp)
         for i in range(n):
             tau[i] *= r
@@ -149,7 +157,7 @@ def _diag(c, w, md, mw, q, dq, ref, x, Mp, rho_p, out):
     for k in range(x.shape[0]):
         rho_err[k] = x[k] - rho_p[k]
     laws.theorem2_damping(c.gamma, ref.K, Mg, Dm)
-    write_diag(out, s, True, laws.mrac_lyapunov(s, Mp, rho_err, c.Gamma, c.gdiag, tmp, tmpp),
+    write_diag(out, s, True, laws.mrac_lyapunov(s, Mp, rho_err, c.Gamma, static(c.gdiag), tmp, tmpp),
                sym_min_eig(KD, S), Dm)
 
 
@@ -303,8 +311,10 @@ class MRAC(Controller):
         a = self.adaptation
         kind, lo, hi, center = a.arrays(p)
         nbody, jmap, jinv, peps = a.physical_arrays(p)
+        robust = bool(kind != 0 or a.sigma > 0.0 or a.e_mod > 0.0 or a.dead_zone > 0.0)
         return (int(kind), lo, hi, float(a.sigma), float(a.e_mod), float(a.dead_zone), center,
-                float(a.step), float(self.soft_start), int(nbody), jmap, jinv, float(peps))
+                float(a.step), float(self.soft_start), int(nbody), jmap, jinv, float(peps),
+                robust, bool(self.soft_start > 0.0))
 
     def new_work(self) -> MRACWork:
         n, p = self.model.n_dof, self.model.n_params

@@ -543,6 +543,8 @@ class Builder:
             sim["effects"] = effects
         if s.method == "scipy":
             sim.update(rtol=s.rtol, atol=s.atol)
+        if s.specialize:
+            sim["specialize"] = True
         return sim
 
     def check_without_robot(self):

@@ -419,6 +419,9 @@ class SimulationSpec(_Strict):
                                             "(continuous control only)")
     rtol: PosFloat = Field(1e-10, lt=1, description="relative tolerance of method = 'scipy' [-]")
     atol: PosFloat = Field(1e-12, lt=1, description="absolute tolerance of method = 'scipy'")
+    specialize: bool = Field(False, description="compile the loop for this configuration "
+                             "(about twice as fast, the same numbers; one compilation of "
+                             "about a minute per configuration, cached; method = 'rk4')")
 
 
 #: The signals a run logs (the one layout, :mod:`tvic.simulation.layout`).

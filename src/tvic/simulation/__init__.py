@@ -32,6 +32,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .. import _static
 from .. import _validate as V
 from ..controllers import Controller, ImpedanceTask, ReferenceRecord, check_spd_profile
 from ..controllers.base import STATUS_MESSAGES
@@ -116,6 +117,9 @@ class PlantRec(NamedTuple):
     has_dist: bool
     dv: np.ndarray       #: (3, n) scratch of the disturbance's evaluation
 
+    #: fields that select code paths (:mod:`tvic._static`)
+    STATIC = ("has_fric", "has_dist")
+
 
 class ModelRec(NamedTuple):
     data: object
@@ -126,6 +130,10 @@ class CtlRec(NamedTuple):
     consts: object
     work: object
     acc: bool
+    tk_step: object = None  #: fixed-shape tokens of the step's arguments (specialised)
+    tk_diag: object = None  #: the same for the diagnostics (:mod:`tvic._static`)
+
+    STATIC = ("acc",)
 
 
 class TaskRec(NamedTuple):
@@ -136,6 +144,8 @@ class TaskRec(NamedTuple):
     load: tuple
     sched: tuple
     has_sched: bool
+
+    STATIC = ("has_D", "has_sched")
 
 
 class Slot(NamedTuple):
@@ -191,6 +201,8 @@ class LogRec(NamedTuple):
     sched: bool        #: the plant's parameters follow a schedule
     base: np.ndarray   #: (1,) int: the run's row index held in rows[0]
 
+    STATIC = ("sched",)
+
 
 class Opts(NamedTuple):
     dt: float
@@ -202,6 +214,8 @@ class Opts(NamedTuple):
     bdq: np.ndarray
     bx: np.ndarray
     btau: np.ndarray
+
+    STATIC = ("sampled", "diag_step")
 
 
 def _slot(task_n: int, p_plant: int, rho: np.ndarray) -> Slot:
@@ -290,7 +304,8 @@ def simulate(plant: ManipulatorModel, controller: Controller, task: ImpedanceTas
              bounds: Bounds | None = None, max_evaluations: int = 20_000_000,
              max_seconds: float | None = None, progress=None,
              backend: str | None = None, effects: PlantEffects | None = None,
-             windows=None, keep_signals: bool = True) -> SimulationResult:
+             windows=None, keep_signals: bool = True,
+             specialize: bool = False) -> SimulationResult:
     """Simulate the closed loop.
 
     Parameters
@@ -349,6 +364,18 @@ def simulate(plant: ManipulatorModel, controller: Controller, task: ImpedanceTas
         :data:`STREAM_BUFFER_BYTES` reused chunk by chunk (memory independent of the
         horizon), ``windows`` are folded in from each chunk, and ``signals`` holds the last
         logged sample only (``meta["signals_kept"] == "last"``).
+    specialize : bool
+        Compile the fixed-step loop for this configuration (:mod:`tvic._static`): its sizes
+        and the options it uses become compile-time constants and its scratch lives on the
+        stack. The same loop body and the same laws run, and the numbers are the same to the
+        last bit in the tests; the loop is about twice as fast (the paper run:
+        ``benchmarks/bench_paper2r.py``), at the price of one compilation per configuration
+        (about a minute here, cached on disk) instead of one per (controller type, model
+        family). A configuration is the sizes, the options in use (control mode, chain
+        elements, controller options, task damping, parameter schedule, plant effects) and
+        the types; the values (gains, profiles, horizon, seeds) are free. Worth it for many
+        runs of one configuration (sweeps, Monte Carlo, a benchmark); ignored by
+        ``method="scipy"``.
 
     Returns
     -------
@@ -435,6 +462,8 @@ def simulate(plant: ManipulatorModel, controller: Controller, task: ImpedanceTas
 
     if not isinstance(keep_signals, (bool, np.bool_)):
         raise ValidationError("keep_signals", "True or False", keep_signals)
+    if not isinstance(specialize, (bool, np.bool_)):
+        raise ValidationError("specialize", "True or False", specialize)
     windows = None if windows is None else _windows("windows", windows)
     if effects is not None and not isinstance(effects, PlantEffects):
         raise ValidationError("effects", "a tvic.simulation.PlantEffects", effects)
@@ -455,6 +484,7 @@ def simulate(plant: ManipulatorModel, controller: Controller, task: ImpedanceTas
                   for e in chain.elements],
         "bounds": {k: v.tolist() for k, v in b.items()},
         "effects": effects.describe() if effects is not None else None,
+        "specialized": bool(specialize) and method == "rk4",
     }
     opts = Opts(dt, n_steps, control == "sampled", hold,
                 bool(chain.has_sensing), b["q"], b["dq"], b["rho_hat"], b["tau"])
@@ -472,7 +502,7 @@ def simulate(plant: ManipulatorModel, controller: Controller, task: ImpedanceTas
             res.meta["signals_kept"] = "last"
         return res
     return _run_rk4(cl, q0, dq0, x0, opts, layout, log_every, meta, progress, acc,
-                    keep_signals)
+                    keep_signals, bool(specialize))
 
 
 def _is_inf(v) -> bool:
@@ -512,8 +542,62 @@ def _new_log(layout, n_rows, sched, log_every):
                   np.zeros(1, dtype=np.int64))
 
 
+#: Steps of the first chunk of a run without a progress callback.
+FIRST_CHUNK = 1 << 15
+
+_TOKENS: dict = {}
+
+
+def _tokens(P, Cm, ctl, ga, S, O, share):
+    """The tokens of :func:`_specialised`. They depend on the shapes only, which the
+    compiled model, controller and sizes fix: memoised on those (a run's own arrays are
+    new, their shapes are not)."""
+    key = (type(P.data), type(ctl.consts), S.q.shape[0], S.x.shape[0], P.rho.shape[0],
+           share, _shapes(P), _shapes(Cm), _shapes(ctl))
+    tok = _TOKENS.get(key)
+    if tok is not None:
+        return tok
+    view = _static.view_any
+    head = (view(ctl.work), view(Cm.data), view(Cm.work), view(S.q), view(ga.ref), view(S.x))
+    tok = ((_static.token(P, stack=("work", "dv"), skip=("dist",)),
+            _static.token(Cm, skip=("work",) if share else (), stack=("work",)),
+            _static.token(ctl, stack=("work",), skip=("tk_step", "tk_diag")),
+            _static.token(ga),
+            _static.token(S, stack=S._fields),
+            _static.token(O)),
+           head + (view(S.A),),
+           head + (view(S.Mp), view(P.rho), view(S.diag)))
+    if len(_TOKENS) > 256:
+        _TOKENS.clear()
+    _TOKENS[key] = tok
+    return tok
+
+
+def _shapes(rec):
+    """The shapes (and dtypes) of the arrays of a record, nested like it."""
+    if isinstance(rec, np.ndarray):
+        return rec.shape, rec.dtype.char, rec.flags.c_contiguous
+    if isinstance(rec, tuple):
+        return tuple(_shapes(v) for v in rec)
+    return None
+
+
+def _specialised(P, Cm, ctl, T, ga, S, cc, L, O):
+    """The records of :func:`engine.run_static`: the same arrays, the static fields
+    encoded as types (:func:`tvic._static.specialise_static`), and the tokens ``(tP, tCm,
+    tctl, tg, tS, tO)`` that put the scratch on the stack and give the constants fixed
+    shapes. Returns ``(P, Cm, ctl, T, cc, L, O, tok, share)``."""
+    sp = _static.specialise_static
+    share = Cm.work is P.work
+    tok, tk_step, tk_diag = _tokens(P, Cm, ctl, ga, S, O, share)
+    # the controller's step and diagnostics see their arguments' shapes as constants
+    ctl = ctl._replace(tk_step=tk_step, tk_diag=tk_diag)
+    return (sp(P), sp(Cm), sp(ctl), sp(T), sp(cc), sp(L), sp(O), tok,
+            _static.specialise_static_value(share))
+
+
 def _run_rk4(cl: ClosedLoop, q0, dq0, x0, O, layout, log_every, meta, progress, acc=None,
-             keep_signals=True):
+             keep_signals=True, specialize=False):
     P, Cm, ctl, ga, gb, S, cs = cl.workspace(q0, dq0, x0)
     n_total_rows = O.n_steps // log_every + 1
     ring = not keep_signals
@@ -526,7 +610,19 @@ def _run_rk4(cl: ClosedLoop, q0, dq0, x0, O, layout, log_every, meta, progress, 
         L = _new_log(layout, n_total_rows, cl.T.has_sched, log_every)
     cap = L.rows.shape[0]
     total = O.n_steps + 1
-    k, chunk = 0, 2048
+    if specialize:
+        Ps, Cms, ctls, Ts, ccs, Ls, Os, tok, share = _specialised(
+            P, Cm, ctl, cl.T, ga, S, cl.chain_consts, L, O)
+
+        def step(k, k1):
+            return E.run_static(Ps, Cms, ctls, Ts, ga, gb, S, ccs, cs, Ls, Os, k, k1, tok,
+                                share)
+    else:
+        def step(k, k1):
+            return E.run(P, Cm, ctl, cl.T, ga, gb, S, cl.chain_consts, cs, L, O, k, k1)
+    # the first chunk: short with a progress bar (it shows soon), else about 10-30 ms of
+    # the compiled loop (Ctrl-C is still served at once, and a short run is one call)
+    k, chunk = 0, (2048 if progress is not None else FIRST_CHUNK)
     status = E.OK
     interrupted = False
     folded = 0
@@ -553,7 +649,7 @@ def _run_rk4(cl: ClosedLoop, q0, dq0, x0, O, layout, log_every, meta, progress, 
                 # rows of steps k .. k1-1 are k // every .. (k1-1) // every
                 k1 = min(k1, (int(L.base[0]) + cap) * log_every)
             t0 = time.perf_counter()
-            status = E.run(P, Cm, ctl, cl.T, ga, gb, S, cl.chain_consts, cs, L, O, k, k1)
+            status = step(k, k1)
             el = time.perf_counter() - t0
             fold()
             if status != E.OK:

@@ -34,6 +34,7 @@ import numpy as np
 
 from .. import _validate as V
 from .._nb import inline_kernel
+from .._static import static
 from ..errors import ArgumentTypeError, ValidationError
 
 __all__ = ["GaussianNoise", "Quantization", "Delay", "RateLimit", "Saturation", "PacketDrop",
@@ -208,7 +209,7 @@ _ORDER = {"noise": NOISE, "quantization": QUANT, "delay": DELAY, "rate_limit": R
 
 
 class ChainConsts(NamedTuple):
-    on: np.ndarray          #: bool (6,): which elements are present
+    on: np.ndarray          #: bool (6,): which elements are present (static)
     q_std: np.ndarray
     dq_std: np.ndarray
     q_res: np.ndarray
@@ -220,6 +221,9 @@ class ChainConsts(NamedTuple):
     bursts: np.ndarray      #: (m, 2)
     max_burst: int
     period: float           #: control period T [s]
+
+    #: fields that select code paths (:mod:`tvic._static`)
+    STATIC = ("on",)
 
 
 class ChainState(NamedTuple):
@@ -384,14 +388,14 @@ def sense(cc, cs, t, q, dq, yq, ydq):
     for i in range(n):
         yq[i] = q[i]
         ydq[i] = dq[i]
-    if cc.on[NOISE]:
+    if static(cc.on[NOISE]):
         for i in range(n):
             if cc.q_std[i] > 0:
                 yq[i] += cc.q_std[i] * gaussian(cs.rng, 0)
             if cc.dq_std[i] > 0:
                 ydq[i] += cc.dq_std[i] * gaussian(cs.rng, 0)
         _count(cs.counts, NOISE, t)
-    if cc.on[QUANT]:
+    if static(cc.on[QUANT]):
         changed = False
         for i in range(n):
             v = np.round(yq[i] / cc.q_res[i]) * cc.q_res[i]
@@ -420,7 +424,7 @@ def actuate(cc, cs, t, tau_cmd, out):
         u[i] = tau_cmd[i]
     tick = cs.ticks[0]
     cs.ticks[0] = tick + 1
-    if cc.on[DELAY]:
+    if static(cc.on[DELAY]):
         m = cc.delay + 1
         w = tick % m
         r = (tick - cc.delay) % m
@@ -434,7 +438,7 @@ def actuate(cc, cs, t, tau_cmd, out):
             u[i] = v
         if changed:
             _count(cs.counts, DELAY, t)
-    if cc.on[RATE]:
+    if static(cc.on[RATE]):
         changed = False
         for i in range(n):
             step = cc.rate[i] * cc.period
@@ -447,7 +451,7 @@ def actuate(cc, cs, t, tau_cmd, out):
             cs.prev[i] = v
         if changed:
             _count(cs.counts, RATE, t)
-    if cc.on[SAT]:
+    if static(cc.on[SAT]):
         changed = False
         for i in range(n):
             v = min(max(u[i], -cc.limit[i]), cc.limit[i])
@@ -456,7 +460,7 @@ def actuate(cc, cs, t, tau_cmd, out):
             u[i] = v
         if changed:
             _count(cs.counts, SAT, t)
-    if cc.on[DROP]:
+    if static(cc.on[DROP]):
         dropped = False
         for j in range(cc.bursts.shape[0]):
             if cc.bursts[j, 0] <= t < cc.bursts[j, 1]:
@@ -481,7 +485,7 @@ def actuate(cc, cs, t, tau_cmd, out):
 @inline_kernel
 def saturate(cc, cs, t, tau, count):
     """Saturation as a static map (continuous control); counts when ``count``."""
-    if not cc.on[SAT]:
+    if not static(cc.on[SAT]):
         return
     changed = False
     for i in range(tau.shape[0]):

@@ -16,6 +16,10 @@ first-class function types and reads nothing inside its constants.
   sampled, over steps ``[k0, k1)`` of a run whose whole state lives in the workspace records
   (so a run proceeds in chunks: Python signal handlers and progress bars run between them),
   logging every ``log_every``-th step, stopping at the first non-finite value or bound.
+- :func:`run_static`: the same loop compiled for one configuration
+  (``simulate(..., specialize=True)``, :mod:`tvic._static`): the records' static fields
+  (the options) are types, the scratch and state are copied to the stack, the constants
+  and the controller's arguments get fixed-shape views. Same body, same numbers.
 
 Records (named tuples, built by :mod:`tvic.simulation`): ``P`` the plant (compiled model
 functions, data and scratch, its parameters and their schedule), ``Cm`` the controller's
@@ -32,6 +36,7 @@ import numba as nb
 from .. import _dispatch as D
 from .._nb import cholesky_solve_into, inline_kernel, solve_into
 from .._signal_kernel import signal_eval
+from .._static import on_entry, on_exit, static, with_field
 from .chain import actuate, saturate, sense
 
 #: The loops (they allocate nothing after entry; the GIL is released, so runs in several
@@ -53,12 +58,12 @@ def eval_slot(T, g, t):
     signal_eval(t, tr[0], tr[1], tr[2], tr[3], g.ref.qd, g.ref.dqd, g.ref.ddqd)
     k = T.K
     signal_eval(t, k[0], k[1], k[2], k[3], g.Kf, g.dKf, g.snn)
-    if T.has_D:
+    if static(T.has_D):
         d = T.D
         signal_eval(t, d[0], d[1], d[2], d[3], g.Df, g.snn, g.snn)
     ld = T.load
     signal_eval(t, ld[0], ld[1], ld[2], ld[3], g.te, g.sn, g.sn)
-    if T.has_sched:
+    if static(T.has_sched):
         sc = T.sched
         signal_eval(t, sc[0], sc[1], sc[2], sc[3], g.rho, g.sp, g.sp)
     g.t[0] = t
@@ -74,10 +79,10 @@ def plant_accel(P, rho, t, q, dq, tau, A, use_A, te, S, ddq):
     D.bias(P.data, P.work, q, dq, rho, S.h)
     for i in range(n):
         S.rhs[i] = tau[i] + te[i] - S.h[i]
-    if P.has_fric:
+    if static(P.has_fric):
         for i in range(n):
             S.rhs[i] -= P.fv[i] * dq[i] + P.fc[i] * np.tanh(dq[i] / P.vc)
-    if P.has_dist:
+    if static(P.has_dist):
         d = P.dist
         signal_eval(t, d[0], d[1], d[2], d[3], P.dv[0], P.dv[1], P.dv[2])
         for i in range(n):
@@ -97,19 +102,19 @@ def deriv(P, Cm, ctl, T, g, S, cc, cs, t, q, dq, x, kq, kv, kx, count):
     Returns an engine status (the controller's own code in ``S.info[2]``)."""
     n = q.shape[0]
     eval_slot(T, g, t)
-    rho = g.rho if T.has_sched else P.rho
+    rho = g.rho if static(T.has_sched) else P.rho
     st = D.step(ctl.consts, ctl.work, Cm.data, Cm.work, t, q, dq, g.ref, x, g.te,
-                     S.tau, S.A, kx)
+                S.tau, S.A, kx, ctl.tk_step)
     if st != 0:
         S.info[2] = st
         return CONTROLLER
     saturate(cc, cs, t, S.tau, count)
-    if not plant_accel(P, rho, t, q, dq, S.tau, S.A, ctl.acc, g.te, S, kv):
+    if not plant_accel(P, rho, t, q, dq, S.tau, S.A, static(ctl.acc), g.te, S, kv):
         return SINGULAR_PLANT
     for i in range(n):
         kq[i] = dq[i]
         acc = S.tau[i]
-        if ctl.acc:
+        if static(ctl.acc):
             for j in range(n):
                 acc += S.A[i, j] * kv[j]
         S.tau_cmd[i] = acc
@@ -125,13 +130,13 @@ def tick(Cm, ctl, g, S, cc, cs, t, q, dq, x, ddq_meas, period):
     n = q.shape[0]
     sense(cc, cs, t, q, dq, S.yq, S.ydq)
     st = D.step(ctl.consts, ctl.work, Cm.data, Cm.work, t, S.yq, S.ydq, g.ref, x,
-                     g.te, S.tau, S.A, S.dx)
+                g.te, S.tau, S.A, S.dx, ctl.tk_step)
     if st != 0:
         S.info[2] = st
         return CONTROLLER
     for i in range(n):
         acc = S.tau[i]
-        if ctl.acc:
+        if static(ctl.acc):
             for j in range(n):
                 acc += S.A[i, j] * ddq_meas[j]
         S.tau_cmd[i] = acc
@@ -197,9 +202,9 @@ def write_row(L, row, q, dq, ref, tau_cmd, tau_app, te, x, diag, K, n):
 def _log(P, Cm, ctl, g, S, L, row, q, dq, x):
     """Row ``row`` of the log at the current state (``S.Mp`` holds the plant's M there)."""
     n = q.shape[0]
-    rho = g.rho if L.sched else P.rho
+    rho = g.rho if static(L.sched) else P.rho
     D.diag(ctl.consts, ctl.work, Cm.data, Cm.work, q, dq, g.ref, x, S.Mp, rho,
-                S.diag)
+           S.diag, ctl.tk_diag)
     # the buffer holds rows base, base + 1, ... (a chunk's rows when the driver folds
     # each chunk into window metrics and reuses the buffer)
     write_row(L, row - L.base[0], q, dq, g.ref, S.tau_cmd, S.tau_app, g.te, x, S.diag, g.Kf, n)
@@ -207,7 +212,34 @@ def _log(P, Cm, ctl, g, S, L, row, q, dq, x):
 
 
 @njit_nogil
-def run(P, Cm, ctl, T, ga, gb, S, cc, cs, L, O, k0, k1):
+def run_static(P, Cm, ctl, T, ga, gb, S, cc, cs, L, O, k0, k1, tok, share):
+    """:func:`run` specialised for one configuration (:mod:`tvic._static`): the records'
+    static fields are encoded as types, ``tok = (tP, tCm, tctl, tg, tS, tO)`` moves the
+    plant's, the controller model's and the controller's scratch and the engine state
+    ``S`` onto the stack and gives the constants fixed-shape views; ``share`` (a static
+    flag) makes the controller's model use the plant's stacked scratch (the one model
+    scratch of :meth:`tvic.simulation.ClosedLoop.workspace`). The same loop body runs;
+    the stack arrays are copied back on return, so a run can continue in the next chunk
+    through either entry."""
+    P2 = on_entry(P, tok[0])
+    Cm2 = on_entry(Cm, tok[1])
+    if static(share):
+        Cm2 = with_field(Cm2, "work", P2.work)
+    ctl2 = on_entry(ctl, tok[2])
+    ga2 = on_entry(ga, tok[3])
+    gb2 = on_entry(gb, tok[3])
+    S2 = on_entry(S, tok[4])
+    O2 = on_entry(O, tok[5])
+    st = _run_body(P2, Cm2, ctl2, T, ga2, gb2, S2, cc, cs, L, O2, k0, k1)
+    on_exit(P, P2, tok[0])
+    if not static(share):
+        on_exit(Cm, Cm2, tok[1])
+    on_exit(ctl, ctl2, tok[2])
+    on_exit(S, S2, tok[4])
+    return st
+
+
+def _run(P, Cm, ctl, T, ga, gb, S, cc, cs, L, O, k0, k1):
     """Steps ``k0 <= k < k1`` of the run (``k = n_steps`` only logs). Returns the engine
     status; on a stop ``S.info`` holds (status, step, quantity or code, index), ``S.val``
     the offending value and its bound, and ``S.n_rows[0]`` the rows written."""
@@ -221,7 +253,7 @@ def run(P, Cm, ctl, T, ga, gb, S, cc, cs, L, O, k0, k1):
         t = k * dt
         logged = k % L.every == 0
         row = k // L.every
-        is_tick = O.sampled and k % O.hold == 0
+        is_tick = static(O.sampled) and k % O.hold == 0
         # the four RK4 stages share one call site of the closed loop (continuous) or of the
         # plant (sampled): each inlined site costs compilation time. The first stage also
         # runs the controller's tick (sampled), checks the torque and logs.
@@ -233,19 +265,19 @@ def run(P, Cm, ctl, T, ga, gb, S, cc, cs, L, O, k0, k1):
                 for i in range(n):
                     S.qs[i] = q[i] + c * kq[stage - 1, i]
                     S.dqs[i] = dq[i] + c * kv[stage - 1, i]
-                if not O.sampled:
+                if not static(O.sampled):
                     for i in range(p):
                         S.xs[i] = x[i] + c * kx[stage - 1, i]
                 qa, dqa, xa = S.qs, S.dqs, S.xs
                 g = gb if stage < 3 else ga
                 ts = (k + 0.5) * dt if stage < 3 else (k + 1) * dt
-            if O.sampled:
+            if static(O.sampled):
                 eval_slot(T, g, ts)
                 if is_tick and stage == 0:
                     st = tick(Cm, ctl, ga, S, cc, cs, t, q, dq, x, S.ddq_meas, O.hold * dt)
                     if st != OK:
                         return _stop(S, st, k)
-                rho = g.rho if T.has_sched else P.rho
+                rho = g.rho if static(T.has_sched) else P.rho
                 if not plant_accel(P, rho, ts, qa, dqa, S.tau_hold, S.A0, False, g.te, S,
                                    kv[stage]):
                     return _stop(S, SINGULAR_PLANT, k)
@@ -263,22 +295,22 @@ def run(P, Cm, ctl, T, ga, gb, S, cc, cs, L, O, k0, k1):
                 if _check(S, O, k, 3, S.tau_app):
                     return S.info[0]
                 if logged:
-                    if O.sampled and (O.diag_step or not is_tick):
+                    if static(O.sampled) and (static(O.diag_step) or not is_tick):
                         # diagnostics at the true state and the state before this tick's
                         # update: the controller's work from a step there (the tick's own
                         # when it saw the true state)
                         st = D.step(ctl.consts, ctl.work, Cm.data, Cm.work, t, q, dq,
-                                    ga.ref, S.x_log, ga.te, S.tau, S.A, S.dx2)
+                                    ga.ref, S.x_log, ga.te, S.tau, S.A, S.dx2, ctl.tk_step)
                         if st != 0:
                             S.info[2] = st
                             return _stop(S, CONTROLLER, k)
-                    _log(P, Cm, ctl, ga, S, L, row, q, dq, S.x_log if O.sampled else x)
-                if O.sampled:
+                    _log(P, Cm, ctl, ga, S, L, row, q, dq, S.x_log if static(O.sampled) else x)
+                if static(O.sampled):
                     for i in range(n):
                         S.ddq_meas[i] = kv[0, i]
                 if k == O.n_steps:
                     return OK
-        if not O.sampled:
+        if not static(O.sampled):
             w = dt / 6.0
             for i in range(p):
                 x[i] += w * (kx[0, i] + 2.0 * kx[1, i] + 2.0 * kx[2, i] + kx[3, i])
@@ -291,6 +323,13 @@ def run(P, Cm, ctl, T, ga, gb, S, cc, cs, L, O, k0, k1):
         if _check(S, O, k + 1, 0, q) or _check(S, O, k + 1, 1, dq) or _check(S, O, k + 1, 2, x):
             return S.info[0]
     return OK
+
+
+#: The generic loop: one compiled version per (controller type, model family).
+run = njit_nogil(_run)
+#: The same loop inlined into :func:`run_static` (compiled once per configuration there).
+_run_body = nb.njit(cache=True, error_model="numpy", nogil=True, _nrt=False,
+                    forceinline=True)(_run)
 
 
 @inline_kernel
