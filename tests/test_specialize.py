@@ -196,3 +196,28 @@ def test_tokens_leave_out_what_they_cannot_fix():
                                                    None, None, None)
     with pytest.raises(TypeError):
         _static.token(np.zeros(3))
+
+
+# --- the log buffers -------------------------------------------------------------------------
+def _base(a):
+    while a.base is not None:
+        a = a.base
+    return a
+
+
+def test_a_log_buffer_is_reused_only_when_nothing_references_it():
+    ctrl = SC.mrac()
+    r1 = SC.run(ctrl, horizon=0.2)
+    q_view, q_copy = r1.q, r1.q.copy()
+    b1 = id(_base(r1.q))
+    del r1  # its signals still live on through q_view
+    r2 = SC.run(ctrl, horizon=0.2)
+    r3 = SC.run(ctrl, horizon=0.2)
+    assert len({b1, id(_base(r2.q)), id(_base(r3.q))}) == 3
+    np.testing.assert_array_equal(q_view, q_copy)  # later runs did not write into it
+    b3 = id(_base(r3.q))
+    del r3
+    r4 = SC.run(ctrl, horizon=0.2)  # r3's buffer is free: written again, warm
+    assert id(_base(r4.q)) == b3
+    np.testing.assert_array_equal(r4.q, r2.q)  # and every row shown is this run's
+    assert SC.run(ctrl, horizon=0.3).q.shape == (301, 2)  # another size: a new buffer

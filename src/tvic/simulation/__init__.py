@@ -26,6 +26,8 @@ Python's signal handlers run between them). Whatever was computed is kept.
 from __future__ import annotations
 
 import math
+import sys
+import threading
 import time
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -538,8 +540,40 @@ def _plain(v):
 
 def _new_log(layout, n_rows, sched, log_every):
     off = np.array([layout.offset(f.name) for f in FIELDS[1:]], dtype=np.int64)
-    return LogRec(np.empty((n_rows, layout.width)), off, log_every, sched,
+    return LogRec(_log_rows(n_rows, layout.width), off, log_every, sched,
                   np.zeros(1, dtype=np.int64))
+
+
+#: Log buffers of finished runs that no result references any more are reused by the next
+#: run of the same size (at most this many kept, each at most :data:`POOL_MAX_BYTES`).
+POOL_SIZE = 2
+POOL_MAX_BYTES = 64 << 20
+_POOL: list = []
+_POOL_LOCK = threading.Lock()
+
+
+def _log_rows(n_rows: int, width: int) -> np.ndarray:
+    """An uninitialised ``(n_rows, width)`` log buffer. A fresh one of 5 MB (the paper run)
+    costs about 1 ms of page faults as the loop first writes it; one that a previous run
+    used and nothing references any more (no result, no view of its signals: its only
+    reference is the pool's) is written warm. The engine writes every row a result shows."""
+    nbytes = 8 * n_rows * width
+    if nbytes > POOL_MAX_BYTES:
+        return np.empty((n_rows, width))
+    with _POOL_LOCK:
+        for i in range(len(_POOL)):
+            a = _POOL[i]
+            # references: the pool's list, ``a``, getrefcount's argument (a result's
+            # signals are views, which reference their base)
+            if a.shape == (n_rows, width) and sys.getrefcount(a) <= 3:
+                del _POOL[i]
+                _POOL.append(a)  # most recently used last
+                return a
+        a = np.empty((n_rows, width))
+        _POOL.append(a)
+        if len(_POOL) > POOL_SIZE:
+            _POOL.pop(0)
+        return a
 
 
 #: Steps of the first chunk of a run without a progress callback.
