@@ -9,16 +9,18 @@ same 20 s:
 
 1. the hand-written loop, checked against the engine: every logged signal at every step
    (the 33 columns of the log row) to 1e-9 of its scale;
-2. tvic's engine in the loop alone (:func:`tvic.simulation.engine.run` on the records that
-   :func:`tvic.simulation.simulate` builds; the time of ``simulate`` around it is printed
-   apart).
+2. tvic's engine in the loop alone, the generic loop (:func:`tvic.simulation.engine.run`)
+   and the loop compiled for this configuration (:func:`tvic.simulation.engine.run_static`,
+   ``simulate(..., specialize=True)``), on the records that :func:`tvic.simulation.simulate`
+   builds; the time of ``simulate`` around it is printed apart.
 
 The hand-written loop is a reference for the ratio only; it is not part of tvic (it serves
 one robot, one controller and one scenario; the engine serves every registered controller,
 model, chain and option through one compiled loop).
 
 Usage: python benchmarks/bench_ceiling.py [--repeat N]
-Last line: ceiling_steps_per_s=<N> engine_loop_fraction=<F>
+Last line: ceiling_steps_per_s=<N> engine_loop_fraction=<F>, F the specialised loop's speed
+as a fraction of the hand-written loop's
 """
 from __future__ import annotations
 
@@ -156,6 +158,9 @@ def main():
     sc = paper_scenario()
     ctrl = sc.mrac()
     res = sc.run(ctrl)  # compiles, or loads the cache
+    res_s = sc.run(ctrl, specialize=True)
+    for k in res.signals:
+        np.testing.assert_array_equal(res.signals[k], res_s.signals[k], err_msg=k)
     n = res.meta["n_steps"]
     rho = sc.plant.parameters().copy()
     o = np.zeros(19)
@@ -177,37 +182,45 @@ def main():
 
     th = best_of(lambda: hand_run(n, sc.dt, rho, 0.04, 80.0, np.empty((n + 1, 33)), o))
     # the engine's loop alone, on the records simulate() builds, and simulate() whole
-    inner = [0.0]
-    run0 = sim.E.run
 
-    def timed_run(*a):
-        t0 = time.process_time()
-        st = run0(*a)
-        inner[0] += time.process_time() - t0
-        return st
+    def engine(name, specialize):
+        inner = [0.0]
+        run0 = getattr(sim.E, name)
 
-    loops = []
+        def timed_run(*a):
+            t0 = time.process_time()
+            st = run0(*a)
+            inner[0] += time.process_time() - t0
+            return st
 
-    def one():
-        inner[0] = 0.0
-        sc.run(ctrl)
-        loops.append(inner[0])
+        loops = []
 
-    sim.E.run = timed_run
-    try:
-        te = best_of(one)
-    finally:
-        sim.E.run = run0
-    tl = min(loops)
+        def one():
+            inner[0] = 0.0
+            sc.run(ctrl, specialize=specialize)
+            loops.append(inner[0])
+
+        setattr(sim.E, name, timed_run)
+        try:
+            te = best_of(one)
+        finally:
+            setattr(sim.E, name, run0)
+        return min(loops), te
+
+    tl, te = engine("run", False)
+    ts, tes = engine("run_static", True)
     print(f"1. hand-written single-purpose loop: {n} steps, best {th * 1e3:.2f} ms -> "
           f"{n / th:,.0f} steps/s, {th / n * 1e9:.0f} ns/step (every logged signal equals "
           f"the engine's to {worst:.1e} of its scale)")
-    print(f"2. tvic engine, loop alone:           best {tl * 1e3:.2f} ms -> {n / tl:,.0f} "
+    print(f"2. tvic engine, loop alone, generic:     best {tl * 1e3:.2f} ms -> {n / tl:,.0f} "
           f"steps/s, {tl / n * 1e9:.0f} ns/step; simulate() whole {te * 1e3:.2f} ms -> "
           f"{n / te:,.0f} steps/s")
-    print(f"the engine's loop runs at {th / tl:.2f} of the hand-written loop's speed "
-          f"(best of {args.repeat} CPU times each)")
-    print(f"ceiling_steps_per_s={n / th:.0f} engine_loop_fraction={th / tl:.2f}")
+    print(f"3. tvic engine, loop alone, specialised: best {ts * 1e3:.2f} ms -> {n / ts:,.0f} "
+          f"steps/s, {ts / n * 1e9:.0f} ns/step; simulate() whole {tes * 1e3:.2f} ms -> "
+          f"{n / tes:,.0f} steps/s")
+    print(f"the engine's loop runs at {th / tl:.2f} (generic) and {th / ts:.2f} (specialised) "
+          f"of the hand-written loop's speed (best of {args.repeat} CPU times each)")
+    print(f"ceiling_steps_per_s={n / th:.0f} engine_loop_fraction={th / ts:.2f}")
 
 
 if __name__ == "__main__":

@@ -2,10 +2,14 @@
 
 Runs, side by side over the same full 20 s:
 
-1. tvic's engine, every signal logged at every step (the paper's run);
+1. tvic's engine, every signal logged at every step (the paper's run), twice: the loop
+   compiled for this configuration (``simulate(..., specialize=True)``, its sizes and
+   options compile-time constants, its scratch on the stack) and the generic loop (one
+   compilation per controller type and model family); every signal of the two is checked
+   equal to the last bit;
 2. the same engine with the chain on (1 kHz sampled control, noise on q and dq, a delay of
    one period, a 1e5 Nm/s rate limit and saturation at 2000 Nm; with libfranka's 1000 Nm/s
-   the paper's gains lose the trajectory and the run diverges at t = 9.25 s);
+   the paper's gains lose the trajectory and the run diverges at t = 9.25 s), both loops;
 3. a straightforward per-step numpy loop of the same closed loop (MRAC law (10)-(11),
    Theorem 2 gains (27) with the Lambda' term, RK4), checked against 1.;
 4. scipy's solve_ivp (RK45, rtol 1e-6) on the naive right-hand side, reported as
@@ -14,7 +18,7 @@ Runs, side by side over the same full 20 s:
 The naive loops are references for the ratios only; they are not part of tvic.
 
 Usage: python benchmarks/bench_paper2r.py [--repeat N] [--naive-horizon S]
-Last line: steps_per_s=<N> ratio_vs_naive=<R>
+Last line: steps_per_s=<N> ratio_vs_naive=<R>, N the specialised paper run (median)
 """
 from __future__ import annotations
 
@@ -109,10 +113,17 @@ def main():
     ctrl = sc.mrac()
     chain = Chain((GaussianNoise(1e-4, 1e-3, seed=0), Delay(1), RateLimit(1.0e5),
                    Saturation(2000.0)))
+    sampled = dict(control="sampled", control_period=1e-3, chain=chain)
     t0 = time.perf_counter()
     res = sc.run(ctrl)  # compiles, or loads the cache
     first = time.perf_counter() - t0
-    sc.run(ctrl, control="sampled", control_period=1e-3, chain=chain, horizon=0.01)
+    t0 = time.perf_counter()
+    ress = sc.run(ctrl, specialize=True)
+    first_s = time.perf_counter() - t0
+    sc.run(ctrl, horizon=0.01, **sampled)
+    sc.run(ctrl, horizon=0.01, specialize=True, **sampled)
+    for k in res.signals:
+        np.testing.assert_array_equal(res.signals[k], ress.signals[k], err_msg=k)
 
     def timed(**kw):
         times = []
@@ -122,11 +133,17 @@ def main():
             times.append(time.perf_counter() - t0)
         return r, float(np.median(times)), min(times)
 
+    # interleaved: the host's speed drifts
     res, med, best = timed()
-    resc, medc, bestc = timed(control="sampled", control_period=1e-3, chain=chain)
+    ress, meds, bests = timed(specialize=True)
+    resc, medc, bestc = timed(**sampled)
+    rescs, medcs, bestcs = timed(specialize=True, **sampled)
     assert res.ok and resc.ok, (res.message, resc.message)
+    for k in resc.signals:
+        np.testing.assert_array_equal(resc.signals[k], rescs.signals[k], err_msg=k)
     n_steps = res.meta["n_steps"]
-    fast, fast_chain = n_steps / med, n_steps / medc
+    generic, fast, fast_chain_g, fast_chain = (n_steps / med, n_steps / meds, n_steps / medc,
+                                               n_steps / medcs)
     t0 = time.perf_counter()
     naive = naive_run(args.naive_horizon)
     tn = time.perf_counter() - t0
@@ -138,18 +155,24 @@ def main():
     t0 = time.perf_counter()
     sol = solve_ivp(f, (0.0, 20.0), x0, method="RK45", rtol=1e-6, atol=1e-9)
     ts = time.perf_counter() - t0
-    print(f"first call (compile or cache load): {first:.2f} s")
-    print(f"1. tvic engine, paper run:      {n_steps} steps, median {med * 1e3:.1f} ms, best "
-          f"{best * 1e3:.1f} ms over {args.repeat} runs -> {fast:,.0f} steps/s "
-          "(4 controller evaluations per step, every signal logged)")
-    print(f"2. tvic engine, chain on:       median {medc * 1e3:.1f} ms, best {bestc * 1e3:.1f} ms "
-          f"-> {fast_chain:,.0f} steps/s (sampled at 1 kHz: noise, delay, rate limit, saturation)")
+    print(f"first call (compile or cache load): generic {first:.2f} s, specialised "
+          f"{first_s:.2f} s")
+    print(f"1. tvic engine, paper run:      {n_steps} steps (4 controller evaluations per step, "
+          f"every signal logged), {args.repeat} runs each")
+    print(f"   specialised loop:            median {meds * 1e3:.1f} ms, best {bests * 1e3:.1f} ms "
+          f"-> {fast:,.0f} steps/s")
+    print(f"   generic loop:                median {med * 1e3:.1f} ms, best {best * 1e3:.1f} ms "
+          f"-> {generic:,.0f} steps/s (the same signals to the last bit)")
+    print(f"2. tvic engine, chain on:       specialised median {medcs * 1e3:.1f} ms -> "
+          f"{fast_chain:,.0f} steps/s; generic median {medc * 1e3:.1f} ms -> "
+          f"{fast_chain_g:,.0f} steps/s (sampled at 1 kHz: noise, delay, rate limit, "
+          "saturation)")
     print(f"3. naive numpy RK4 loop:        {n_naive} steps in {tn:.2f} s -> {slow:,.0f} steps/s "
           f"(max |q_tvic - q_naive| = {dev:.2e} rad)")
     print(f"4. scipy solve_ivp RK45 1e-6:   20 s in {ts:.2f} s ({sol.nfev} evaluations) -> "
           f"{20000 / ts:,.0f} equivalent steps/s")
-    print(f"ratios: tvic / naive = {fast / slow:.1f}, tvic / scipy = {fast * ts / 20000:.1f}, "
-          f"chain on / naive = {fast_chain / slow:.1f}")
+    print(f"ratios: tvic / naive = {fast / slow:.1f} (generic loop {generic / slow:.1f}), "
+          f"tvic / scipy = {fast * ts / 20000:.1f}, chain on / naive = {fast_chain / slow:.1f}")
     print(f"steps_per_s={fast:.0f} ratio_vs_naive={fast / slow:.1f}")
 
 

@@ -9,6 +9,9 @@ paper's 2R, 20 s each, 20,000 RK4 steps at 1 kHz, controller at every stage):
 2. the sweep: :func:`tvic.sweep.run_sweep` with ``--workers`` threads into a fresh SQLite
    ledger (each run committed as it finishes), the command ``tvic sweep`` runs.
 
+Both sides run the 2R's loop compiled for the sweep's configuration
+(``simulation.specialize = true``; ``--generic`` for the generic loop).
+
 Then the same for the Panda (examples/panda.toml, 7 DOF, its MRAC controller, 4 s): the
 ratio of the threaded sweep to the serial rate.
 
@@ -30,13 +33,16 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def make_spec(base: str, controller: str, axes: list, horizon: float | None = None):
+def make_spec(base: str, controller: str, axes: list, horizon: float | None = None,
+              specialize: bool = False):
     from tvic.sweep import parse_sweep
 
     raw = {"sweep": {"name": "bench", "base": base, "controllers": [controller], "batch": 8},
            "vary": [{"key": k, "values": list(v)} for k, v in axes]}
     if horizon is not None:
         raw["set"] = {"simulation.horizon": horizon, "metrics.windows": []}
+    if specialize:
+        raw.setdefault("set", {})["simulation.specialize"] = True
     return parse_sweep(raw, base_dir=ROOT / "examples")
 
 
@@ -75,6 +81,9 @@ def main():
     ap.add_argument("--grid", type=int, default=8, help="N x N (gamma, Gamma) points")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 2)
     ap.add_argument("--panda-runs", type=int, default=4, help="0 skips the Panda")
+    ap.add_argument("--generic", action="store_true",
+                    help="the 2R sweep on the generic loop (default: simulation.specialize = "
+                    "true, the loop compiled for the sweep's configuration)")
     a = ap.parse_args()
     print(f"cores: {os.cpu_count()}, load average {os.getloadavg()[0]:.2f} (the machine may be "
           "shared)")
@@ -86,8 +95,10 @@ def main():
     Gam = np.geomspace(10.0, 500.0, a.grid)
     rate, ratio = measure(make_spec("paper.toml", "mrac",
                                     [("controllers.mrac.gamma", gam.tolist()),
-                                     ("controllers.mrac.Gamma", Gam.tolist())]),
-                          a.workers, "paper 2R")
+                                     ("controllers.mrac.Gamma", Gam.tolist())],
+                                    specialize=not a.generic),
+                          a.workers, "paper 2R" + (" (generic loop)" if a.generic else
+                                                   " (specialised loop)"))
     print(f"scenario_steps_per_s={rate:.0f} ratio_vs_serial={ratio:.2f}")
 
 

@@ -576,8 +576,8 @@ def _log_rows(n_rows: int, width: int) -> np.ndarray:
         return a
 
 
-#: Steps of the first chunk of a run without a progress callback.
-FIRST_CHUNK = 1 << 15
+#: Steps of a run's first chunk (later chunks last about 0.1 s each).
+FIRST_CHUNK = 2048
 
 _TOKENS: dict = {}
 
@@ -654,9 +654,7 @@ def _run_rk4(cl: ClosedLoop, q0, dq0, x0, O, layout, log_every, meta, progress, 
     else:
         def step(k, k1):
             return E.run(P, Cm, ctl, cl.T, ga, gb, S, cl.chain_consts, cs, L, O, k, k1)
-    # the first chunk: short with a progress bar (it shows soon), else about 10-30 ms of
-    # the compiled loop (Ctrl-C is still served at once, and a short run is one call)
-    k, chunk = 0, (2048 if progress is not None else FIRST_CHUNK)
+    k, chunk = 0, FIRST_CHUNK
     status = E.OK
     interrupted = False
     folded = 0
