@@ -237,9 +237,14 @@ def fixed(typingctx, a, tok):
 
 
 def _aliases_its_first_argument(lhs, args, alias_map, arg_aliases):
-    from numba.core.ir_utils import _add_alias
-
-    _add_alias(lhs, args[0].name, alias_map, arg_aliases)
+    """numba's alias-analysis hook (``ir_utils.alias_func_extensions``): the result
+    ``lhs`` of ``fixed(a, tok)`` may alias ``a``."""
+    rhs = args[0].name
+    if rhs in arg_aliases:
+        arg_aliases.add(lhs)
+    else:
+        alias_map.setdefault(rhs, set()).add(lhs)
+        alias_map.setdefault(lhs, set()).add(rhs)
 
 
 # numba's dead-code elimination drops a write into an array of a record unless it knows
