@@ -28,22 +28,32 @@ the token's *type* (``Stack(((0, 0), (0, 0, 0)))`` is shape (2, 3)), so the comp
 function is specialised per shape and cached on disk like any other.
 
 Python helpers: :func:`specialise_static` (the static fields of nested records),
-:func:`token` (a token from a record's actual shapes). Compiled helpers: :func:`static`,
-:func:`on_entry` (a record with its token applied), :func:`on_exit` (the stack arrays
-copied back into the caller's) and :func:`with_field` (a record with one field replaced).
+:func:`token` and :func:`view_any` (tokens from a record's or an array's actual shapes).
+Compiled helpers: :func:`static`, :func:`on_entry` (a record with its token applied, for
+the loop's entry), :func:`on_exit` (the stack arrays copied back into the caller's),
+:func:`fixed` (fixed-shape views of an array or record, type unchanged: the controller's
+step wrapper, :func:`tvic._dispatch._fixed_step`) and :func:`with_field` (a record with one
+field replaced).
+
+Two numba behaviours shape this module (docs/engine.md): an identity overload inlined at
+numba's level (``inline="always"``) inside the engine's inlined kernels lost the plant's
+right-hand side, so :func:`static` is a call (LLVM inlines it); and numba's dead-code
+elimination drops a write into an array of a record it does not know may alias an
+argument, so :func:`fixed` is registered with numba's alias analysis and the records of
+:func:`on_entry` are only passed on to functions.
 """
 from __future__ import annotations
 
 from typing import NamedTuple
 
 import numpy as np
-from llvmlite import ir  # noqa: F401  (numba's code generation below builds LLVM IR)
 from numba import types
 from numba.core import cgutils, ir_utils
 from numba.extending import intrinsic, overload
 
-__all__ = ["Stack", "View", "static", "specialise_static", "token", "on_entry", "on_exit",
-           "with_field", "specialise_static_value", "fixed", "view_any", "MAX_STACK_ITEMS", "MAX_VIEW_ITEMS"]
+__all__ = ["Stack", "View", "static", "specialise_static", "specialise_static_value", "token",
+           "view_any", "on_entry", "on_exit", "fixed", "with_field", "MAX_STACK_ITEMS",
+           "MAX_VIEW_ITEMS"]
 
 #: Largest array (elements) copied to the stack; larger ones stay where they are.
 MAX_STACK_ITEMS = 4096
