@@ -13,7 +13,7 @@ from tvic.errors import ValidationError
 from tvic.models import Planar2R
 from tvic.paper import paper_scenario
 from tvic.profiles import Constant
-from tvic.simulation import simulate
+from tvic.simulation import Bounds, simulate
 from tvic.simulation.chain import (Chain, Delay, GaussianNoise, PacketDrop, Quantization,
                                    RateLimit, Saturation)
 
@@ -44,6 +44,31 @@ def test_paper_run_specialised_equals_generic_bit_for_bit():
     # other values of the same configuration reuse its loop and still agree
     c2 = MRAC.paper(PLANT, Gamma=np.diag([10.0, 40.0, 160.0]), gamma=0.1)
     _same(SC.run(c2, horizon=1.0), SC.run(c2, horizon=1.0, specialize=True))
+
+
+def test_specialised_run_stops_interrupts_thins_and_streams_like_the_generic_one():
+    ctrl = SC.mrac()
+    calls = []
+
+    def progress(k, n):
+        calls.append(k)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+
+    r = SC.run(ctrl, horizon=5.0, progress=progress, specialize=True)
+    full = SC.run(ctrl, horizon=5.0, specialize=True)
+    assert r.status == "interrupted" and 0 < r.q.shape[0] < 5001
+    np.testing.assert_array_equal(r.q, full.q[:r.q.shape[0]])  # the computed part is kept
+    b = Bounds(q=1.0)  # q2 starts at -pi/4 and leaves [-1, 1] within 0.1 s
+    _same(SC.run(ctrl, horizon=1.0, bounds=b), SC.run(ctrl, horizon=1.0, bounds=b,
+                                                      specialize=True))
+    assert SC.run(ctrl, horizon=1.0, bounds=b, specialize=True).status == "diverged"
+    thin = SC.run(ctrl, horizon=5.0, log_every=7, specialize=True)
+    np.testing.assert_array_equal(thin.q, full.q[::7])
+    w = [("all", 0.0, float("inf")), ("late", 2.0, 5.0)]
+    lean = SC.run(ctrl, horizon=5.0, keep_signals=False, windows=w, specialize=True)
+    assert lean.meta["window_metrics"] == SC.run(ctrl, horizon=5.0, keep_signals=False,
+                                                 windows=w).meta["window_metrics"]
 
 
 def test_paper_run_specialised_matches_textbook_rk4():
