@@ -1,5 +1,5 @@
 """Window metrics accumulated along the run (issue 15, deliverable 2): a run that keeps no
-signals (its log a small buffer reused chunk by chunk) gives the metrics of the full log,
+signals (its log one row, each row folded by the engine's loop) gives the metrics of the full log,
 checked against a brute-force computation over the full log written here."""
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from tvic.metrics import window_metrics
 from tvic.paper import paper_scenario
 from tvic.simulation import Chain
 from tvic.simulation.chain import Delay, GaussianNoise
-from tvic.simulation.layout import LogLayout
+from tvic.simulation import WindowAccumulator
 
 WINDOWS = [("all", 0.0, math.inf), ("load", 10.0, 14.0), ("mid", 3.0005, 7.2),
            ("late", 12.5, 13.0), ("point", 2.0, 2.0), ("beyond", 14.0, 15.0)]
@@ -63,13 +63,17 @@ def paper():
 def test_streamed_metrics_equal_brute_force_over_the_full_log(paper, monkeypatch, log_every):
     ctrl = paper.mrac()
     full = paper.run(ctrl, horizon=13.5, log_every=log_every, windows=WINDOWS)
-    # a buffer of 7 rows: hundreds of chunks, of an odd size
-    monkeypatch.setattr(SIM, "STREAM_BUFFER_BYTES", 7 * 8 * LogLayout(2, 3).width)
+    # a first chunk of 7 steps: the run is cut elsewhere
+    monkeypatch.setattr(SIM, "FIRST_CHUNK", 7)
     lean = paper.run(ctrl, horizon=13.5, log_every=log_every, windows=WINDOWS,
                      keep_signals=False)
     assert full.ok and lean.ok
     # the same sums in the same order: identical, however the run was cut
     assert lean.meta["window_metrics"] == full.meta["window_metrics"]
+    # and the same as folding the whole log afterwards, in one block
+    block = WindowAccumulator(WINDOWS, 2, paper.dt, log_every, full.meta["breakpoints"])
+    block.update(full.signals)
+    assert block.result() == full.meta["window_metrics"]
     for name, t0, t1 in WINDOWS[:4]:
         close(full.meta["window_metrics"][name], brute(full, t0, t1))
         # and the library's numpy implementation (tvic.metrics.window_metrics)
@@ -91,7 +95,7 @@ def test_streamed_metrics_equal_brute_force_over_the_full_log(paper, monkeypatch
 
 def test_streamed_metrics_of_a_sampled_run_with_a_chain_and_of_a_diverging_run(paper,
                                                                                monkeypatch):
-    monkeypatch.setattr(SIM, "STREAM_BUFFER_BYTES", 64 * 8 * LogLayout(2, 3).width)
+    monkeypatch.setattr(SIM, "FIRST_CHUNK", 64)
     ctrl = paper.mrac()
     chain = Chain((GaussianNoise(1e-4, 1e-3, seed=3), Delay(2)))
     kw = dict(horizon=2.0, control="sampled", control_period=2e-3, chain=chain,

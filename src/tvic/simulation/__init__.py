@@ -46,18 +46,15 @@ from .chain import Chain, counters_dict
 from .effects import PlantEffects
 from .layout import FIELDS, LogLayout
 from .result import SimulationResult
-from .streaming import WindowAccumulator
+from .streaming import WindowAccumulator, WinRec
 
 __all__ = ["simulate", "SimulationResult", "Bounds", "Chain", "PlantEffects", "ControlStepper", "CONTROL_MODES",
-           "METHODS", "MAX_LOG_BYTES", "STREAM_BUFFER_BYTES", "WindowAccumulator"]
+           "METHODS", "MAX_LOG_BYTES", "WindowAccumulator"]
 
 CONTROL_MODES = ("continuous", "sampled")
 METHODS = ("rk4", "scipy")
 #: Largest log a run may allocate [bytes] (``log_every`` thins it).
 MAX_LOG_BYTES = 4 * 2**30
-#: Size of the log buffer of a run that keeps only its window metrics (keep_signals=False)
-#: [bytes]: small enough to stay in a core's cache (a 7-DOF row is about 1.9 kB).
-STREAM_BUFFER_BYTES = 2**20
 
 
 @dataclass(frozen=True)
@@ -197,13 +194,15 @@ class State(NamedTuple):
 
 
 class LogRec(NamedTuple):
-    rows: np.ndarray   #: the log buffer, (n_buffer_rows, width)
+    rows: np.ndarray   #: the log, (n_rows, width); (1, width) for a ring log
     off: np.ndarray    #: offsets of the fields in a row (FIELDS[1:] order)
     every: int         #: log every k-th step
     sched: bool        #: the plant's parameters follow a schedule
-    base: np.ndarray   #: (1,) int: the run's row index held in rows[0]
+    ring: bool         #: every row goes to rows[0] (only the latest row is kept)
+    fold: bool         #: each row is folded into the window metrics ``W`` as it is logged
+    W: WinRec          #: the window metrics' sums (:mod:`tvic.simulation.streaming`)
 
-    STATIC = ("sched",)
+    STATIC = ("sched", "ring", "fold")
 
 
 class Opts(NamedTuple):
@@ -362,10 +361,10 @@ def simulate(plant: ManipulatorModel, controller: Controller, task: ImpedanceTas
         tau_a, the smallest eigenvalue of sym(K_D), the largest rise of V) are accumulated
         as the run proceeds, into ``result.meta["window_metrics"]`` (``{name: metrics}``).
     keep_signals : bool
-        Keep every logged sample (default). False: the log is a buffer of
-        :data:`STREAM_BUFFER_BYTES` reused chunk by chunk (memory independent of the
-        horizon), ``windows`` are folded in from each chunk, and ``signals`` holds the last
-        logged sample only (``meta["signals_kept"] == "last"``).
+        Keep every logged sample (default). False: the log is one row, overwritten at
+        each logged sample (memory independent of the horizon), and ``signals`` holds the
+        last logged sample only (``meta["signals_kept"] == "last"``). Either way the engine
+        folds each row into the ``windows``' sums as it writes it.
     specialize : bool
         Compile the fixed-step loop for this configuration (:mod:`tvic._static`): its sizes
         and the options it uses become compile-time constants and its scratch lives on the
@@ -491,7 +490,7 @@ def simulate(plant: ManipulatorModel, controller: Controller, task: ImpedanceTas
     opts = Opts(dt, n_steps, control == "sampled", hold,
                 bool(chain.has_sensing), b["q"], b["dq"], b["rho_hat"], b["tau"])
     acc = None if windows is None else WindowAccumulator(
-        windows, n, dt, log_every, meta["breakpoints"])
+        windows, n, dt, log_every, meta["breakpoints"], layout)
     if method == "scipy":
         meta.update(rtol=rtol, atol=atol)
         res = _run_scipy(cl, q0, dq0, x0, opts, layout, log_every, meta, rtol, atol,
@@ -538,10 +537,15 @@ def _plain(v):
     return v
 
 
-def _new_log(layout, n_rows, sched, log_every):
+def _new_log(layout, n_rows, sched, log_every, acc=None, ring=False):
+    """The log record: ``n_rows`` rows (one for a ``ring`` log), folded into ``acc`` (a
+    :class:`WindowAccumulator`) as they are written when one is given."""
     off = np.array([layout.offset(f.name) for f in FIELDS[1:]], dtype=np.int64)
-    return LogRec(_log_rows(n_rows, layout.width), off, log_every, sched,
-                  np.zeros(1, dtype=np.int64))
+    fold = acc is not None
+    if acc is None:
+        acc = WindowAccumulator((), layout.n, 1.0, 1, (), layout)
+    rows = np.empty((1, layout.width)) if ring else _log_rows(n_rows, layout.width)
+    return LogRec(rows, off, log_every, sched, bool(ring), fold, acc.record)
 
 
 #: Log buffers of finished runs that no result references any more are reused by the next
@@ -634,15 +638,11 @@ def _run_rk4(cl: ClosedLoop, q0, dq0, x0, O, layout, log_every, meta, progress, 
              keep_signals=True, specialize=False):
     P, Cm, ctl, ga, gb, S, cs = cl.workspace(q0, dq0, x0)
     n_total_rows = O.n_steps // log_every + 1
+    # a run that keeps only its window metrics logs into one row (the latest): the engine
+    # folds each row into the metrics as it writes it, so memory does not grow with the
+    # horizon and nothing is folded afterwards
     ring = not keep_signals
-    if ring:
-        # a buffer reused chunk by chunk: each chunk's rows are folded into the window
-        # metrics, and only the last row is kept
-        B = int(STREAM_BUFFER_BYTES) // (8 * layout.width)
-        L = _new_log(layout, max(2, min(B, n_total_rows)), cl.T.has_sched, log_every)
-    else:
-        L = _new_log(layout, n_total_rows, cl.T.has_sched, log_every)
-    cap = L.rows.shape[0]
+    L = _new_log(layout, n_total_rows, cl.T.has_sched, log_every, acc, ring)
     total = O.n_steps + 1
     if specialize:
         Ps, Cms, ctls, Ts, ccs, Ls, Os, tok, share = _specialised(
@@ -657,33 +657,14 @@ def _run_rk4(cl: ClosedLoop, q0, dq0, x0, O, layout, log_every, meta, progress, 
     k, chunk = 0, FIRST_CHUNK
     status = E.OK
     interrupted = False
-    folded = 0
-
-    def fold():
-        # rows [L.base, S.n_rows) sit at the start of the buffer
-        nonlocal folded
-        m = int(S.n_rows[0]) - folded
-        if acc is not None and m > 0:
-            acc.update(layout.views(L.rows[folded - int(L.base[0]):][:m], 1.0), m)
-        folded += m
-
     if progress is not None:
         progress(0, O.n_steps)
     try:
         while k < total:
             k1 = min(total, k + chunk)
-            if ring:
-                if k > 0:
-                    # the last row stays in the buffer's first row (the result's sample)
-                    last = int(S.n_rows[0]) - 1 - int(L.base[0])
-                    L.rows[0] = L.rows[last]
-                    L.base[0] = int(S.n_rows[0]) - 1
-                # rows of steps k .. k1-1 are k // every .. (k1-1) // every
-                k1 = min(k1, (int(L.base[0]) + cap) * log_every)
             t0 = time.perf_counter()
             status = step(k, k1)
             el = time.perf_counter() - t0
-            fold()
             if status != E.OK:
                 break
             k = k1
@@ -693,18 +674,15 @@ def _run_rk4(cl: ClosedLoop, q0, dq0, x0, O, layout, log_every, meta, progress, 
             chunk = int(min(max(chunk * 0.1 / max(el, 1e-6), 256), 1 << 22))
     except KeyboardInterrupt:
         interrupted = True
-        fold()
     n_kept = int(S.n_rows[0])
+    if acc is not None:
+        acc.next_row = n_kept  # every row written was folded
     if ring:
-        start = max(n_kept - 1, 0)
-        rows = L.rows[start - int(L.base[0]):n_kept - int(L.base[0])]
-        sig = layout.views(rows.copy(), O.dt * log_every)
-        sig["t"] = (start + np.arange(rows.shape[0])) * (O.dt * log_every)
+        sig = layout.views(L.rows[:min(n_kept, 1)].copy(), O.dt * log_every)
+        sig["t"] = (max(n_kept - 1, 0) + np.arange(min(n_kept, 1))) * (O.dt * log_every)
         meta["signals_kept"] = "last"
     else:
         sig = layout.views(L.rows[:n_kept], O.dt * log_every)
-        if acc is not None and folded < n_kept:
-            acc.update(sig, n_kept)  # not reached: every chunk is folded
     res = SimulationResult(sig, meta=meta)
     res.meta["chain_counters"] = counters_dict(cs.counts, cl.chain)
     if acc is not None:

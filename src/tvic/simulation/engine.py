@@ -38,6 +38,7 @@ from .._nb import cholesky_solve_into, inline_kernel, solve_into
 from .._signal_kernel import signal_eval
 from .._static import on_entry, on_exit, static, with_field
 from .chain import actuate, saturate, sense
+from .streaming import fold_row
 
 #: The loops (they allocate nothing after entry; the GIL is released, so runs in several
 #: threads proceed in parallel).
@@ -205,9 +206,12 @@ def _log(P, Cm, ctl, g, S, L, row, q, dq, x):
     rho = g.rho if static(L.sched) else P.rho
     D.diag(ctl.consts, ctl.work, Cm.data, Cm.work, q, dq, g.ref, x, S.Mp, rho,
            S.diag, ctl.tk_diag)
-    # the buffer holds rows base, base + 1, ... (a chunk's rows when the driver folds
-    # each chunk into window metrics and reuses the buffer)
-    write_row(L, row - L.base[0], q, dq, g.ref, S.tau_cmd, S.tau_app, g.te, x, S.diag, g.Kf, n)
+    # a ring log keeps only the latest row (a run that keeps its window metrics only)
+    i = 0 if static(L.ring) else row
+    write_row(L, i, q, dq, g.ref, S.tau_cmd, S.tau_app, g.te, x, S.diag, g.Kf, n)
+    if static(L.fold):
+        # the row's samples go into the window metrics as they are logged
+        fold_row(L.W, row, L.rows[i])
     S.n_rows[0] = row + 1
 
 

@@ -16,24 +16,27 @@ the logged samples ``t_k = k h`` (``h = dt * log_every``) of each closed window
 ``max_V_rise`` = the largest ``V_{k+1} - V_k`` over steps with ``tau_e = 0`` at both ends and
 no breakpoint in ``[t_k, t_{k+1}]`` (NaN when there is none).
 
-:class:`WindowAccumulator` holds the running sums of every window; :meth:`~WindowAccumulator.
-update` folds a block of consecutive log rows into them in one compiled pass (no GIL), in
-sample order, so the result does not depend on how the run was cut into blocks: the engine's
-driver (:func:`tvic.simulation.simulate` with ``windows=``) folds each chunk of the run into
-it and reuses the chunk's log buffer, and :func:`tvic.sweep.metrics.window_metrics_all`
-folds a whole log in one block. The sums run in the order of the samples, so both give the
-same numbers bit for bit.
+:class:`WindowAccumulator` holds the running sums of every window (and, for compiled
+code, the same arrays as a :class:`WinRec`, its ``record``). One kernel, :func:`fold_sample`,
+folds one sample into them: the engine's loop calls it (through :func:`fold_row`) for each
+row as it logs it (:func:`tvic.simulation.simulate` with ``windows=``; with
+``keep_signals=False`` the log is one row that each sample overwrites), and
+:meth:`~WindowAccumulator.update` for each row of a block of a log already written
+(:func:`tvic.sweep.metrics.window_metrics_all` folds a whole log in one block). The sums run
+in the order of the samples, so both give the same numbers bit for bit.
 """
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba as nb
 import numpy as np
 
+from .._nb import inline_kernel
 from ..metrics import jsonable
 
-__all__ = ["WindowAccumulator", "window_bounds"]
+__all__ = ["WindowAccumulator", "WinRec", "window_bounds", "fold_row", "fold_sample"]
 
 
 def window_bounds(windows, dt: float, log_every: int = 1) -> tuple[np.ndarray, np.ndarray]:
@@ -44,68 +47,96 @@ def window_bounds(windows, dt: float, log_every: int = 1) -> tuple[np.ndarray, n
     return (np.maximum(np.array(k0, dtype=np.int64), 0), np.array(k1, dtype=np.int64))
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
-def _fold(row0, h, e, tau, te, V, kd, bps, k0s, k1s, F, B, prev_te, prev):
-    """Fold rows ``row0 ..`` (arrays time-first) into the sums.
+class WinRec(NamedTuple):
+    """The running sums of a run's windows, as the compiled code sees them (the arrays of
+    a :class:`WindowAccumulator`, updated in place)."""
 
-    ``F`` (7, n_windows, n): sum e^2, peak |e|, sum tau^2, sum tau, peak |tau|, NaN in e,
-    NaN in tau. ``B`` (5, n_windows): count, min kd, kd all finite, best V rise, found.
-    ``prev`` (3,): previous row's V, its time, whether there is one; ``prev_te`` (n,) its
-    tau_e."""
-    n_rows, n = e.shape
-    nw = k0s.shape[0]
-    for r in range(n_rows):
-        k = row0 + r
-        t = k * h
-        quiet = prev[2] > 0.0
-        if quiet:
-            for j in range(n):
-                if te[r, j] != 0.0 or prev_te[j] != 0.0:
-                    quiet = False
-                    break
-        if quiet:
-            for b in bps:
-                if prev[1] <= b + 1e-12 and t >= b - 1e-12:
-                    quiet = False
-                    break
-        d = V[r] - prev[0]
-        for w in range(nw):
-            if k < k0s[w] or k > k1s[w]:
-                continue
-            B[0, w] += 1.0
-            for j in range(n):
-                x = e[r, j]
-                y = tau[r, j]
-                F[0, w, j] += x * x
-                F[2, w, j] += y * y
-                F[3, w, j] += y
-                if x != x:
-                    F[5, w, j] = 1.0
-                elif abs(x) > F[1, w, j]:
-                    F[1, w, j] = abs(x)
-                if y != y:
-                    F[6, w, j] = 1.0
-                elif abs(y) > F[4, w, j]:
-                    F[4, w, j] = abs(y)
-            if not np.isfinite(kd[r]):
-                B[2, w] = 0.0
-            elif kd[r] < B[1, w]:
-                B[1, w] = kd[r]
-            # the step (k - 1, k) counts when both ends are in the window
-            if quiet and k - 1 >= k0s[w]:
-                if B[4, w] == 0.0:
-                    B[3, w] = d
-                    B[4, w] = 1.0
-                elif d != d:
-                    if B[3, w] == B[3, w]:
-                        B[3, w] = d
-                elif d > B[3, w]:
-                    B[3, w] = d
-        prev[0] = V[r]
-        prev[1] = t
-        prev[2] = 1.0
+    h: float             #: time between logged samples [s]
+    bps: np.ndarray      #: breakpoints [s]
+    k0s: np.ndarray      #: (n_windows,) first sample of each window
+    k1s: np.ndarray      #: (n_windows,) last sample of each window
+    F: np.ndarray        #: (7, n_windows, n): sum e^2, peak |e|, sum tau^2, sum tau,
+    #: peak |tau|, NaN in e, NaN in tau
+    B: np.ndarray        #: (5, n_windows): count, min kd, kd all finite, best V rise, found
+    prev_te: np.ndarray  #: (n,) the previous sample's tau_e
+    prev: np.ndarray     #: (3,) the previous sample's V, its time, whether there is one
+    cols: np.ndarray     #: (5,) offsets of e, tau_a, tau_e, V, kd_min_eig in a log row
+
+
+@inline_kernel
+def fold_sample(W, k, e, tau, te, V, kd):
+    """Fold sample ``k`` (``e``, ``tau``, ``te`` shape (n,), ``V``, ``kd`` scalars) into the
+    sums of ``W``; samples come in order. The engine calls it for each row it logs
+    (:func:`tvic.simulation.engine.run` with a log that folds), :func:`_fold` for each row
+    of a block: one implementation, the same numbers bit for bit."""
+    n = e.shape[0]
+    F, B, prev, prev_te, bps = W.F, W.B, W.prev, W.prev_te, W.bps
+    t = k * W.h
+    quiet = prev[2] > 0.0
+    if quiet:
         for j in range(n):
-            prev_te[j] = te[r, j]
+            if te[j] != 0.0 or prev_te[j] != 0.0:
+                quiet = False
+                break
+    if quiet:
+        for b in bps:
+            if prev[1] <= b + 1e-12 and t >= b - 1e-12:
+                quiet = False
+                break
+    d = V - prev[0]
+    for w in range(W.k0s.shape[0]):
+        if k < W.k0s[w] or k > W.k1s[w]:
+            continue
+        B[0, w] += 1.0
+        for j in range(n):
+            x = e[j]
+            y = tau[j]
+            F[0, w, j] += x * x
+            F[2, w, j] += y * y
+            F[3, w, j] += y
+            if x != x:
+                F[5, w, j] = 1.0
+            elif abs(x) > F[1, w, j]:
+                F[1, w, j] = abs(x)
+            if y != y:
+                F[6, w, j] = 1.0
+            elif abs(y) > F[4, w, j]:
+                F[4, w, j] = abs(y)
+        if not np.isfinite(kd):
+            B[2, w] = 0.0
+        elif kd < B[1, w]:
+            B[1, w] = kd
+        # the step (k - 1, k) counts when both ends are in the window
+        if quiet and k - 1 >= W.k0s[w]:
+            if B[4, w] == 0.0:
+                B[3, w] = d
+                B[4, w] = 1.0
+            elif d != d:
+                if B[3, w] == B[3, w]:
+                    B[3, w] = d
+            elif d > B[3, w]:
+                B[3, w] = d
+    prev[0] = V
+    prev[1] = t
+    prev[2] = 1.0
+    for j in range(n):
+        prev_te[j] = te[j]
+
+
+@inline_kernel
+def fold_row(W, k, r):
+    """Fold the log row ``r`` (shape (width,)) of sample ``k`` (:func:`fold_sample`)."""
+    n = W.prev_te.shape[0]
+    c = W.cols
+    fold_sample(W, k, r[c[0]:c[0] + n], r[c[1]:c[1] + n], r[c[2]:c[2] + n], r[c[3]],
+                r[c[4]])
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def _fold(W, row0, e, tau, te, V, kd):
+    """Fold rows ``row0 ..`` (arrays time-first) into the sums of ``W``."""
+    for r in range(e.shape[0]):
+        fold_sample(W, row0 + r, e[r], tau[r], te[r], V[r], kd[r])
 
 
 class WindowAccumulator:
@@ -124,9 +155,20 @@ class WindowAccumulator:
     breakpoints : sequence of float
         Times [s] where the task or the load jumps (steps across them are left out of
         ``max_V_rise``).
+    layout : LogLayout, optional
+        The log's layout, for the engine to fold its rows as it logs them
+        (:attr:`record`).
+
+    Attributes
+    ----------
+    record : WinRec
+        The sums as the compiled code sees them (the same arrays).
+    next_row : int
+        The next sample to fold (set by the engine's driver after an in-loop fold).
     """
 
-    def __init__(self, windows, n_dof: int, dt: float, log_every: int = 1, breakpoints=()):
+    def __init__(self, windows, n_dof: int, dt: float, log_every: int = 1, breakpoints=(),
+                 layout=None):
         self.names = [str(w[0]) for w in windows]
         nw = len(self.names)
         self.h = float(dt) * int(log_every)
@@ -141,6 +183,11 @@ class WindowAccumulator:
         self.prev_te = np.zeros(n_dof)
         self.prev = np.zeros(3)
         self.next_row = 0
+        cols = np.zeros(5, dtype=np.int64)
+        if layout is not None:
+            cols[:] = [layout.offset(f) for f in ("e", "tau_a", "tau_e", "V", "kd_min_eig")]
+        self.record = WinRec(self.h, self.bps, self.k0, self.k1, self.F, self.B,
+                             self.prev_te, self.prev, cols)
 
     def update(self, signals: dict, n_rows: int | None = None) -> None:
         """Fold the first ``n_rows`` rows of ``signals`` (time-first arrays ``e``, ``tau_a``,
@@ -149,9 +196,8 @@ class WindowAccumulator:
         m = e.shape[0] if n_rows is None else int(n_rows)
         if m <= 0:
             return
-        _fold(self.next_row, self.h, e[:m], signals["tau_a"][:m], signals["tau_e"][:m],
-              signals["V"][:m], signals["kd_min_eig"][:m], self.bps, self.k0, self.k1,
-              self.F, self.B, self.prev_te, self.prev)
+        _fold(self.record, self.next_row, e[:m], signals["tau_a"][:m], signals["tau_e"][:m],
+              signals["V"][:m], signals["kd_min_eig"][:m])
         self.next_row += m
 
     def result(self) -> dict:
