@@ -174,8 +174,31 @@ def test_cholesky_solve_into():
         x, L = np.zeros(n), np.zeros((n, n))
         assert cholesky_solve_into(A, b, x, L)
         np.testing.assert_allclose(A @ x, b, rtol=0, atol=1e-12 * np.abs(b).max() * n)
-        np.testing.assert_allclose(np.tril(L) @ np.tril(L).T, A, rtol=0, atol=1e-12 * np.abs(A).max())
+        if n != 2:  # n = 2 is solved in closed form, without the factor
+            np.testing.assert_allclose(np.tril(L) @ np.tril(L).T, A, rtol=0,
+                                       atol=1e-12 * np.abs(A).max())
+    # n = 2 (closed form): refused exactly when an eigenvalue is not positive (numpy's
+    # eigvalsh the reference, away from the boundary), and otherwise numpy's solve to the
+    # conditioning's accuracy, also for nearly singular matrices
+    for _ in range(2000):
+        A = rng.standard_normal((2, 2)) * 10.0 ** rng.uniform(-3, 3)
+        A = A + A.T
+        if rng.random() < 0.5:
+            A = A @ A.T + 10.0 ** rng.uniform(-10, 0) * np.abs(A).max() * np.eye(2)
+        lam = np.linalg.eigvalsh(A)
+        b = rng.standard_normal(2)
+        x = np.zeros(2)
+        ok = cholesky_solve_into(A, b, x, np.zeros((2, 2)))
+        if lam[0] > 1e-12 * abs(lam[1]):
+            assert ok
+            ref = np.linalg.solve(A, b)
+            cond = lam[1] / lam[0]
+            assert np.abs(x - ref).max() <= 1e-14 * cond * np.abs(ref).max()
+        elif lam[0] < -1e-12 * abs(lam[1]):
+            assert not ok
     # not positive definite: refused, no NaN solve
     assert not cholesky_solve_into(np.array([[1.0, 2.0], [2.0, 1.0]]), np.ones(2), np.zeros(2),
                                    np.zeros((2, 2)))
+    assert not cholesky_solve_into(np.array([[np.nan, 0.0], [0.0, 1.0]]), np.ones(2),
+                                   np.zeros(2), np.zeros((2, 2)))
     assert not cholesky_solve_into(np.array([[np.nan]]), np.ones(1), np.zeros(1), np.zeros((1, 1)))

@@ -210,8 +210,28 @@ def inv_into(A, out, work):
 def cholesky_solve_into(A, b, x, L):
     """Solve ``A x = b`` for symmetric positive definite ``A`` (n, n) by Cholesky
     ``A = L L^T`` (``L`` (n, n) scratch), never forming an inverse. False when ``A`` is not
-    numerically positive definite (``x`` is then not valid)."""
+    numerically positive definite (``x`` is then not valid).
+
+    For n = 2 (the paper's arm) the closed form ``x = adj(A) b / det(A)`` with the same
+    test (``a00 > 0`` and ``det > 0`` is Cholesky's ``l00^2 > 0`` and ``l11^2 = det / a00
+    > 0``) and the lower triangle only: one division where the factorisation's chain has
+    two square roots and five divisions, which on the paper run was the hottest code of the
+    loop. Cramer's rule is forward stable for 2 x 2 systems (Higham, *Accuracy and
+    Stability of Numerical Algorithms*, 2nd ed., section 1.10.1)."""
     n = A.shape[0]
+    if n == 2:
+        a = A[0, 0]
+        c = A[1, 0]
+        d = A[1, 1]
+        det = a * d - c * c
+        if not (a > 0.0 and det > 0.0):
+            return False
+        r = 1.0 / det
+        b0 = b[0]
+        b1 = b[1]
+        x[0] = (d * b0 - c * b1) * r
+        x[1] = (a * b1 - c * b0) * r
+        return True
     for j in range(n):
         s = A[j, j]
         for k in range(j):
