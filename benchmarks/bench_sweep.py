@@ -16,7 +16,9 @@ Then the same for the Panda (examples/panda.toml, 7 DOF, its MRAC controller, 4 
 ratio of the threaded sweep to the serial rate.
 
 A scenario-step is one RK4 step of one run. Both sides do the same work: the metrics of
-every run from every sample; only the ledger writes are extra on the sweep's side.
+every run from every sample, each run on the scenario its sweep's validation built (the
+validation itself is not timed on either side); only the ledger writes are extra on the
+sweep's side.
 
 Usage: python benchmarks/bench_sweep.py [--grid N] [--workers W] [--panda-runs P]
 Last line: scenario_steps_per_s=<N> ratio_vs_serial=<R>
@@ -46,16 +48,22 @@ def make_spec(base: str, controller: str, axes: list, horizon: float | None = No
     return parse_sweep(raw, base_dir=ROOT / "examples")
 
 
-def measure(spec, workers: int, label: str) -> tuple[float, float]:
+def measure(make, workers: int, label: str) -> tuple[float, float]:
+    """``make()`` parses (validates) the sweep; each side gets a fresh one, so both run the
+    scenarios built by the validation (``tvic.sweep.spec.take_built``), as ``tvic sweep``
+    does."""
     from tvic.sweep import run_one, run_sweep
 
+    spec = make()
     run_one(spec.runs[0], spec.base_dir)  # compile / load the loop before timing
+    spec = make()
     t0 = time.perf_counter()
     steps = 0
     for r in spec.runs:
         rec = run_one(r, spec.base_dir)
         steps += rec.n_steps
     serial = steps / (time.perf_counter() - t0)
+    spec = make()
     d = Path(tempfile.mkdtemp(prefix="bench_sweep_"))
     try:
         c0 = os.times()
@@ -89,14 +97,15 @@ def main():
           "shared)")
     if a.panda_runs:
         g = np.geomspace(1.0, 4.0, a.panda_runs)
-        measure(make_spec("panda.toml", "mrac", [("controllers.mrac.gamma", g.tolist())]),
+        measure(lambda: make_spec("panda.toml", "mrac", [("controllers.mrac.gamma",
+                                                           g.tolist())]),
                 a.workers, "panda")
     gam = np.geomspace(0.01, 0.2, a.grid)
     Gam = np.geomspace(10.0, 500.0, a.grid)
-    rate, ratio = measure(make_spec("paper.toml", "mrac",
-                                    [("controllers.mrac.gamma", gam.tolist()),
-                                     ("controllers.mrac.Gamma", Gam.tolist())],
-                                    specialize=not a.generic),
+    rate, ratio = measure(lambda: make_spec("paper.toml", "mrac",
+                                            [("controllers.mrac.gamma", gam.tolist()),
+                                             ("controllers.mrac.Gamma", Gam.tolist())],
+                                            specialize=not a.generic),
                           a.workers, "paper 2R" + (" (generic loop)" if a.generic else
                                                    " (specialised loop)"))
     print(f"scenario_steps_per_s={rate:.0f} ratio_vs_serial={ratio:.2f}")

@@ -446,3 +446,82 @@ def test_batches_run_with_one_blas_thread_and_restore_it():
     assert before and all(n == 2 for n in before)   # the libraries numpy and scipy loaded
     assert len(during) == 2 and all(d == [1] * len(before) for d in during)
     assert after == before
+
+
+def test_runs_use_the_scenarios_built_when_the_sweep_was_validated():
+    import tvic.sweep.spec as SP
+
+    SP._BUILT.clear()
+    s = spec_of(small())
+    assert all(SP.take_built(r.key, s.base_dir) is not None for r in s.runs[:1])
+    s = spec_of(small())  # built again by the validation
+    fresh = []
+    for r in s.runs:
+        kept = SP._BUILT.get((r.key, str(s.base_dir)))
+        assert kept is not None
+        # the one the validation built is the one the run uses, and it is used once
+        assert build(r, s.base_dir) is kept
+        assert (r.key, str(s.base_dir)) not in SP._BUILT
+        fresh.append(build(r, s.base_dir))  # now built from the run's dict
+        assert fresh[-1] is not kept and fresh[-1].resolved == kept.resolved
+    # the same records either way
+    s = spec_of(small())
+    memo = run_batch(s.runs, s.base_dir)
+    SP._BUILT.clear()
+    again = run_batch(s.runs, s.base_dir)
+    assert [(r.key, r.status, r.metrics, r.final_rho_hat) for r in memo] == \
+        [(r.key, r.status, r.metrics, r.final_rho_hat) for r in again]
+    # the memo is bounded: the first runs validated are kept (they run first)
+    SP._BUILT.clear()
+    for i in range(SP.MAX_BUILT + 3):
+        SP._remember(f"k{i}", s.base_dir, i)
+    assert len(SP._BUILT) == SP.MAX_BUILT and SP.take_built("k0", s.base_dir) == 0
+    assert SP.take_built(f"k{SP.MAX_BUILT}", s.base_dir) is None
+    SP._BUILT.clear()
+
+
+def test_a_sweep_leaves_no_validated_scenario_behind(tmp_path):
+    import tvic.sweep.spec as SP
+
+    SP._BUILT.clear()
+    s = spec_of(small())
+    run_sweep(s, tmp_path, workers=1)
+    assert not SP._BUILT
+    # resumed: the validation builds every run again; the finished ones are dropped
+    s = spec_of(small())
+    assert len(SP._BUILT) == s.n_runs
+    res = run_sweep(s, tmp_path, workers=1)
+    assert res.skipped == s.n_runs and not SP._BUILT
+    # interrupted before anything ran
+    stop = threading.Event()
+    stop.set()
+    s = spec_of(small(gammas=(0.03,)))
+    res = run_sweep(s, tmp_path / "b", workers=2, stop=stop)
+    assert res.status == "interrupted" and not SP._BUILT
+
+
+def test_a_base_scenario_in_another_folder_is_validated_where_its_runs_are_built(tmp_path):
+    # the base scenario reads its stiffness from a CSV file beside it; the sweep file is in
+    # another folder, where no such file exists
+    import tomllib
+
+    scen = tmp_path / "scenarios"
+    scen.mkdir()
+    base = tomllib.loads((EXAMPLES / "paper.toml").read_text())
+    base["stiffness"] = {"shape": "waypoints", "csv": "k.csv"}
+    (scen / "k.csv").write_text("t,k1,k2\n0,5,5\n1,9,1\n")
+    (scen / "base.json").write_text(json.dumps(base))
+    sweeps = tmp_path / "sweeps"
+    sweeps.mkdir()
+    raw = small()
+    raw["sweep"]["base"] = "../scenarios/base.json"
+    s = parse_sweep(copy.deepcopy(raw), base_dir=sweeps)
+    assert s.base_dir == scen.resolve()
+    rec = run_batch(s.runs[:1], s.base_dir)[0]
+    assert rec.status == "ok"
+    # the key is that of the scenario built in the base's folder
+    from tvic.scenario import parse_scenario
+    from tvic.sweep.spec import run_key
+
+    sc = parse_scenario(copy.deepcopy(s.runs[0].raw), base_dir=scen, default_name="sweep")
+    assert s.runs[0].key == run_key(sc.resolved)

@@ -78,9 +78,15 @@ def _worker_name() -> str:
 
 
 def build(run, base_dir):
-    """The :class:`tvic.scenario.Scenario` of ``run`` (one controller)."""
+    """The :class:`tvic.scenario.Scenario` of ``run`` (one controller): the one built when
+    the sweep was validated in this process (:func:`tvic.sweep.spec.take_built`), else built
+    from ``run.raw`` (a Dask worker, a resumed sweep)."""
     from ..scenario import parse_scenario
+    from .spec import take_built
 
+    sc = take_built(run.key, base_dir)
+    if sc is not None:
+        return sc
     return parse_scenario(copy.deepcopy(run.raw), base_dir=base_dir, default_name="sweep")
 
 

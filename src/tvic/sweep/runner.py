@@ -26,6 +26,7 @@ import numpy as np
 from ..errors import MissingDependencyError, ValidationError
 from .batch import run_batch
 from .ledger import Ledger
+from .spec import take_built
 
 __all__ = ["run_sweep", "SweepRun", "BACKENDS"]
 
@@ -99,6 +100,9 @@ def run_sweep(spec, folder, *, backend: str = "threads", workers: int = 2,
             seen.add(r.key)
             todo.append(r)
         skipped = spec.n_runs - len(todo)
+        for r in spec.runs:  # scenarios the validation built for runs that will not run here
+            if r.key in have or backend != "threads":
+                take_built(r.key, spec.base_dir)
         state = {"written": 0, "done": len(have & {r.key for r in spec.runs}), "steps": 0}
 
         def commit(rec):
@@ -121,6 +125,9 @@ def run_sweep(spec, folder, *, backend: str = "threads", workers: int = 2,
                     _run_dask(spec, todo, workers, scheduler, commit, stop)
         except KeyboardInterrupt:
             status = "interrupted"
+        finally:
+            for r in todo:  # those of runs that did not start
+                take_built(r.key, spec.base_dir)
         if stop.is_set():
             status = "interrupted"
         missing = led.status()["missing"]

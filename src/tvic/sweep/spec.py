@@ -580,7 +580,10 @@ def parse_sweep(raw: dict, *, base_dir, path=None, validate_runs: bool = True) -
                                     kept))
                 index += 1
     if validate_runs:
-        runs = _resolve(runs, base_dir, parse_scenario, problems)
+        # the folder the runs are built in (SweepSpec.base_dir): the base scenario's, so
+        # that its relative paths (a URDF, a data file) mean the same here
+        runs = _resolve(runs, base_path.parent if base_path is not None else base_dir,
+                        parse_scenario, problems)
         if problems:
             raise ConfigError(_grouped(problems))
     return SweepSpec(name=sw.get("name", Path(path).stem if path else "sweep"),
@@ -598,6 +601,27 @@ def _check_key(errors, base_raw, key, where):
         errors.append(f"{where} ({key}): {exc.args[0]}")
 
 
+#: Scenarios built while a sweep was validated, by (run key, base folder), for the runs in
+#: this process to use instead of building them again (:func:`take_built`; about 2 ms of a
+#: 2R run's 12 ms here). Each is taken once, and :func:`tvic.sweep.run_sweep` drops those of
+#: the runs it skips or leaves. The first :data:`MAX_BUILT` runs validated are kept (they
+#: run first); a scenario is about 17 kB for the paper's 2R and 0.3 MB for the Panda.
+_BUILT: dict = {}
+MAX_BUILT = 512
+
+
+def take_built(key: str, base_dir):
+    """The scenario the validation built for the run of ``key`` under ``base_dir``, removed
+    from the memo, or None. It is the object ``parse_scenario`` returned for the same
+    dict (scenarios are not changed by running them)."""
+    return _BUILT.pop((key, str(base_dir)), None)
+
+
+def _remember(key: str, base_dir, sc) -> None:
+    if len(_BUILT) < MAX_BUILT:
+        _BUILT[(key, str(base_dir))] = sc
+
+
 def _resolve(runs, base_dir, parse_scenario, problems):
     """Every run's scenario validated; its key from the resolved scenario. Runs whose
     scenario differs only in keys the loader ignores get the same key (counted once)."""
@@ -611,8 +635,10 @@ def _resolve(runs, base_dir, parse_scenario, problems):
         except (ValueError, TypeError) as exc:
             problems.append((r, str(exc)))
             continue
-        out.append(RunSpec(r.index, run_key(sc.resolved), r.point, r.draw, r.controller,
-                           r.params, r.raw, r.keep))
+        key = run_key(sc.resolved)
+        _remember(key, base_dir, sc)
+        out.append(RunSpec(r.index, key, r.point, r.draw, r.controller, r.params, r.raw,
+                           r.keep))
     return out
 
 
