@@ -20,8 +20,11 @@ every run from every sample, each run on the scenario its sweep's validation bui
 validation itself is not timed on either side); only the ledger writes are extra on the
 sweep's side.
 
-Usage: python benchmarks/bench_sweep.py [--grid N] [--workers W] [--panda-runs P]
-Last line: scenario_steps_per_s=<N> ratio_vs_serial=<R>
+Each side is measured in ``--rounds`` rounds (serial, then the sweep), so that the two sides
+of each ratio meet the same host speed (it drifts here by up to 2x within an hour).
+
+Usage: python benchmarks/bench_sweep.py [--grid N] [--workers W] [--panda-runs P] [--rounds K]
+Last line: scenario_steps_per_s=<N> ratio_vs_serial=<R>, the medians over the rounds
 """
 from __future__ import annotations
 
@@ -48,38 +51,50 @@ def make_spec(base: str, controller: str, axes: list, horizon: float | None = No
     return parse_sweep(raw, base_dir=ROOT / "examples")
 
 
-def measure(make, workers: int, label: str) -> tuple[float, float]:
-    """``make()`` parses (validates) the sweep; each side gets a fresh one, so both run the
-    scenarios built by the validation (``tvic.sweep.spec.take_built``), as ``tvic sweep``
-    does."""
+def measure(make, workers: int, label: str, rounds: int = 3) -> tuple[float, float]:
+    """``rounds`` rounds of (serial, sweep) one after the other, so that both sides of a
+    ratio meet the same host speed; returns the medians of the sweep's rate and of the
+    rounds' ratios. ``make()`` parses (validates) the sweep; each side gets a fresh one, so
+    both run the scenarios built by the validation (``tvic.sweep.spec.take_built``), as
+    ``tvic sweep`` does."""
+    import statistics
+
     from tvic.sweep import run_one, run_sweep
 
     spec = make()
     run_one(spec.runs[0], spec.base_dir)  # compile / load the loop before timing
-    spec = make()
-    t0 = time.perf_counter()
-    steps = 0
-    for r in spec.runs:
-        rec = run_one(r, spec.base_dir)
-        steps += rec.n_steps
-    serial = steps / (time.perf_counter() - t0)
-    spec = make()
-    d = Path(tempfile.mkdtemp(prefix="bench_sweep_"))
-    try:
-        c0 = os.times()
+    rates, ratios = [], []
+    for i in range(rounds):
+        spec = make()
         t0 = time.perf_counter()
-        res = run_sweep(spec, d, workers=workers)
-        wall = time.perf_counter() - t0
-        c1 = os.times()
-    finally:
-        shutil.rmtree(d, ignore_errors=True)
-    assert res.written == spec.n_runs, res
-    swept = res.scenario_steps / wall
-    print(f"{label}: {spec.n_runs} runs x {steps // spec.n_runs} steps; serial "
-          f"{serial:,.0f} scenario-steps/s, sweep ({workers} threads, ledger) {swept:,.0f} "
-          f"scenario-steps/s, ratio {swept / serial:.2f}; the sweep's CPU time / wall time "
-          f"{(c1.user + c1.system - c0.user - c0.system) / wall:.2f} (the cores it got)")
-    return swept, swept / serial
+        steps = 0
+        for r in spec.runs:
+            rec = run_one(r, spec.base_dir)
+            steps += rec.n_steps
+        serial = steps / (time.perf_counter() - t0)
+        spec = make()
+        d = Path(tempfile.mkdtemp(prefix="bench_sweep_"))
+        try:
+            c0 = os.times()
+            t0 = time.perf_counter()
+            res = run_sweep(spec, d, workers=workers)
+            wall = time.perf_counter() - t0
+            c1 = os.times()
+        finally:
+            shutil.rmtree(d, ignore_errors=True)
+        assert res.written == spec.n_runs, res
+        swept = res.scenario_steps / wall
+        rates.append(swept)
+        ratios.append(swept / serial)
+        print(f"{label}, round {i + 1}: {spec.n_runs} runs x {steps // spec.n_runs} steps; "
+              f"serial {serial:,.0f} scenario-steps/s, sweep ({workers} threads, ledger) "
+              f"{swept:,.0f} scenario-steps/s, ratio {swept / serial:.2f}; the sweep's CPU "
+              f"time / wall time {(c1.user + c1.system - c0.user - c0.system) / wall:.2f} "
+              "(the cores it got)")
+    rate, ratio = statistics.median(rates), statistics.median(ratios)
+    print(f"{label}: median of {rounds} rounds: sweep {rate:,.0f} scenario-steps/s, "
+          f"ratio {ratio:.2f}")
+    return rate, ratio
 
 
 def main():
@@ -89,6 +104,8 @@ def main():
     ap.add_argument("--grid", type=int, default=8, help="N x N (gamma, Gamma) points")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 2)
     ap.add_argument("--panda-runs", type=int, default=4, help="0 skips the Panda")
+    ap.add_argument("--rounds", type=int, default=3, help="rounds of (serial, sweep); the "
+                    "last line gives the medians")
     ap.add_argument("--generic", action="store_true",
                     help="the 2R sweep on the generic loop (default: simulation.specialize = "
                     "true, the loop compiled for the sweep's configuration)")
@@ -99,7 +116,7 @@ def main():
         g = np.geomspace(1.0, 4.0, a.panda_runs)
         measure(lambda: make_spec("panda.toml", "mrac", [("controllers.mrac.gamma",
                                                            g.tolist())]),
-                a.workers, "panda")
+                a.workers, "panda", a.rounds)
     gam = np.geomspace(0.01, 0.2, a.grid)
     Gam = np.geomspace(10.0, 500.0, a.grid)
     rate, ratio = measure(lambda: make_spec("paper.toml", "mrac",
@@ -107,7 +124,7 @@ def main():
                                              ("controllers.mrac.Gamma", Gam.tolist())],
                                             specialize=not a.generic),
                           a.workers, "paper 2R" + (" (generic loop)" if a.generic else
-                                                   " (specialised loop)"))
+                                                   " (specialised loop)"), a.rounds)
     print(f"scenario_steps_per_s={rate:.0f} ratio_vs_serial={ratio:.2f}")
 
 
