@@ -498,6 +498,11 @@ def test_a_sweep_leaves_no_validated_scenario_behind(tmp_path):
     s = spec_of(small(gammas=(0.03,)))
     res = run_sweep(s, tmp_path / "b", workers=2, stop=stop)
     assert res.status == "interrupted" and not SP._BUILT
+    # a refused sweep keeps none of the scenarios it did build
+    raw = small(gammas=(0.03, -1.0))
+    with pytest.raises(ConfigError):
+        spec_of(raw)
+    assert not SP._BUILT
 
 
 def test_a_base_scenario_in_another_folder_is_validated_where_its_runs_are_built(tmp_path):

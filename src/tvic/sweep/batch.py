@@ -4,7 +4,8 @@ The compiled loop releases the GIL (docs/engine.md), so runs in several threads 
 parallel; each thread builds its run (the scenario loader, then :func:`tvic.simulation.
 simulate`, the public path) and runs it with its windows' metrics accumulated as it proceeds
 (:mod:`tvic.simulation.streaming`: folded in the engine's loop), its log one row that each
-sample overwrites unless the run is marked ``keep``. Only the metrics leave the thread, plus the signals of the kept runs.
+sample overwrites unless the run is marked ``keep``. Only the metrics leave the thread, plus
+the signals of the kept runs.
 
 :func:`run_batch` runs a list of :class:`~tvic.sweep.spec.RunSpec` and returns their
 :class:`RunRecord`; it is the unit of work of every backend (the thread pool of

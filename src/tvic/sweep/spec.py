@@ -639,6 +639,9 @@ def _resolve(runs, base_dir, parse_scenario, problems):
         _remember(key, base_dir, sc)
         out.append(RunSpec(r.index, key, r.point, r.draw, r.controller, r.params, r.raw,
                            r.keep))
+    if problems:  # the sweep is refused: none of its runs will take its scenario
+        for r in out:
+            take_built(r.key, base_dir)
     return out
 
 
