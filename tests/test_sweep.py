@@ -408,6 +408,7 @@ def test_cli_runs_resumes_reports_and_shows_status(tmp_path):
     bad.write_text('[sweep]\nbase = "nope.toml"\ndesign = "x"\n')
     r = runner.invoke(app, ["sweep", str(bad)])
     assert r.exit_code == 2 and "sweep.design" in r.output and "sweep.base" in r.output
+    assert "the sweep has 3 problems" in r.output
 
 
 def test_examples_are_valid_sweeps():

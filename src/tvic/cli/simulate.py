@@ -32,9 +32,10 @@ def consoles(quiet: bool):
 
 
 @contextlib.contextmanager
-def user_errors(err):
+def user_errors(err, what: str = "the scenario"):
     """Turn every error a user can cause into a message on stderr and exit status 2
-    (a run that fails numerically: status 1). Bugs still raise."""
+    (a run that fails numerically: status 1). Bugs still raise. ``what`` names the file
+    whose problems a ConfigError lists."""
     from rich.markup import escape
 
     from ..errors import ConfigError, NumericalError, TvicError
@@ -43,7 +44,7 @@ def user_errors(err):
         yield
     except ConfigError as exc:
         n = len(exc.errors)
-        err.print(f"[bold red]error:[/] the scenario has {n} problem{'s' if n != 1 else ''}:",
+        err.print(f"[bold red]error:[/] {what} has {n} problem{'s' if n != 1 else ''}:",
                   soft_wrap=True)
         for e in exc.errors:
             err.print(f"  - {escape(e)}", soft_wrap=True)

@@ -50,7 +50,7 @@ def sweep(
     if processes > 1:
         backend, workers = "dask", processes
     con, err = consoles(quiet)
-    with user_errors(err):
+    with user_errors(err, "the sweep"):
         sp = load_sweep(spec, validate_runs=not status)
         folder = out if out is not None else SWEEPS / sp.name
         if status:
