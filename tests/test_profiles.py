@@ -44,6 +44,28 @@ def test_paper_profiles_values():
     np.testing.assert_allclose(qd.derivative(7.0), [0, 0])
 
 
+def test_sinusoids_of_one_frequency_rotated_by_their_phases_match_the_formula():
+    """The evaluator computes A sin(w t + phi) as A (sin(w t) cos(phi) + cos(w t) sin(phi)),
+    one sin/cos of w t for the channels of one frequency: against the closed forms."""
+    off = np.array([1.0, -2.0, 0.5, 0.0])
+    amp = np.array([0.7, 3.0, -1.5, 2.0])
+    ph = np.array([0.0, -np.pi / 2, np.pi, 2.3])
+    w = np.array([np.pi, np.pi, np.pi, 7.0])
+    p = Sinusoid(off, amp, w, ph)
+    arr = p.signal.arrays()
+    np.testing.assert_array_equal(arr.sins[..., :3], p.signal.sins)
+    np.testing.assert_array_equal(arr.sins[..., 3], np.cos(p.signal.sins[..., 2]))
+    np.testing.assert_array_equal(arr.sins[..., 4], np.sin(p.signal.sins[..., 2]))
+    for t in (0.0, 0.3, 1.0, 6.25, 1234.5):
+        v, d1, d2 = p.evaluate(t)
+        a = w * t + ph
+        np.testing.assert_allclose(v, off + amp * np.sin(a), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(d1, amp * w * np.cos(a), rtol=0, atol=1e-11)
+        np.testing.assert_allclose(d2, -amp * w * w * np.sin(a), rtol=0, atol=1e-10)
+    # phase 0: the rotation is the identity, the value is A sin(w t) itself
+    assert p.evaluate(0.3)[0][0] == off[0] + amp[0] * np.sin(np.pi * 0.3)
+
+
 def test_segments_closed_on_the_right():
     """(39) and (40) as written: t <= 6 s is the sinusoid; the load holds on (10, 14]."""
     qd = paper_trajectory()

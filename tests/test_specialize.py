@@ -12,8 +12,8 @@ from tvic.controllers import MRAC, Adaptation, ImpedanceTask, ModelBased
 from tvic.errors import ValidationError
 from tvic.models import Planar2R
 from tvic.paper import paper_scenario
-from tvic.profiles import Constant
-from tvic.simulation import Bounds, simulate
+from tvic.profiles import Constant, MinimumJerk
+from tvic.simulation import MAX_FIXED_SEGMENTS, Bounds, TaskRec, _task_token, simulate
 from tvic.simulation.chain import (Chain, Delay, GaussianNoise, PacketDrop, Quantization,
                                    RateLimit, Saturation)
 
@@ -120,8 +120,22 @@ def test_drop_burst_stop_is_the_same_in_both_loops():
 
 
 def test_model_based_with_acceleration_feedback_specialised():
+    """Also a trajectory of more segments than get a fixed shape (its arrays stay of
+    run-time shape in the specialised loop) beside the paper's stiffness (fixed)."""
+    ts = np.linspace(0.0, 0.5, MAX_FIXED_SEGMENTS + 3)
+    qs = np.column_stack([np.pi / 4 + 0.3 * np.sin(7 * ts), -np.pi / 4 + 0.2 * np.cos(5 * ts)])
+    traj = MinimumJerk(ts, qs)
+    assert traj.signal.origins.size > MAX_FIXED_SEGMENTS
     ctrl = ModelBased(PLANT, PLANT.parameters(), H=np.diag([0.6, 0.3]), alpha=2.0)
-    task = ImpedanceTask(SC.task.trajectory, SC.task.stiffness, Constant(np.diag([3.0, 1.0])))
+    task = ImpedanceTask(traj, SC.task.stiffness, Constant(np.diag([3.0, 1.0])))
+    T = TaskRec(traj.signal.arrays(), SC.task.stiffness.signal.arrays(),
+                Constant(np.zeros((2, 2))).signal.arrays(), True,
+                SC.load.signal.arrays(), Constant(np.zeros(3)).signal.arrays(), False)
+    tok = _task_token(T)
+    assert tok[0] is None and tok[3] is None and tok[6] is None
+    K = SC.task.stiffness.signal.arrays()
+    assert tok[1] == tuple(_static.View(tuple((0,) * d for d in a.shape)) for a in K)
+    assert K.sins.shape[-1] == 5 and K.breaks.shape == (0,)
     g = simulate(PLANT, ctrl, task, SC.load, horizon=0.5)
     s = simulate(PLANT, ctrl, task, SC.load, horizon=0.5, specialize=True)
     _same(g, s)

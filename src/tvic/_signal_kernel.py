@@ -6,6 +6,11 @@ from ._nb import kernel, llvm_inline_kernel
 
 @llvm_inline_kernel
 def signal_eval(t, breaks, origins, poly, sins, val, d1, d2):
+    """Value, first and second derivative at ``t`` of the signal whose arrays
+    (:class:`tvic.profiles.SignalArrays`) are ``breaks, origins, poly, sins``, into ``val``,
+    ``d1``, ``d2`` (shape (n_ch,)). Each sinusoid ``A sin(omega t + phi)`` is computed as
+    ``A (sin(omega t) cos(phi) + cos(omega t) sin(phi))``: consecutive sinusoids of one
+    frequency share one ``sin``/``cos`` of ``omega t`` (exact for ``phi = 0``)."""
     seg = 0
     for b in breaks:
         if t > b:
@@ -14,7 +19,7 @@ def signal_eval(t, breaks, origins, poly, sins, val, d1, d2):
     nch = poly.shape[1]
     deg = poly.shape[2]
     nsin = sins.shape[2]
-    last = np.nan  # channels often share a sinusoid's argument: one sin/cos for all
+    last = np.nan  # channels often share a frequency: one sin/cos of omega t for all
     sl = 0.0
     cl = 0.0
     for c in range(nch):
@@ -30,14 +35,16 @@ def signal_eval(t, breaks, origins, poly, sins, val, d1, d2):
             amp = sins[seg, c, j, 0]
             if amp != 0.0:
                 w = sins[seg, c, j, 1]
-                arg = w * t + sins[seg, c, j, 2]
+                arg = w * t
                 if arg != last:
                     last = arg
                     sl = np.sin(arg)
                     cl = np.cos(arg)
-                sn = sl
+                cp = sins[seg, c, j, 3]
+                sp = sins[seg, c, j, 4]
+                sn = sl * cp + cl * sp
                 p += amp * sn
-                dp += amp * w * cl
+                dp += amp * w * (cl * cp - sl * sp)
                 dd -= amp * w * w * sn
         val[c] = p
         d1[c] = dp

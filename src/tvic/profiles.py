@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Sequence
+from typing import NamedTuple, Sequence
 
 import numpy as np
 
@@ -31,7 +31,7 @@ from .errors import ValidationError
 
 __all__ = [
     "Signal", "Profile", "Constant", "Sinusoid", "PiecewiseLinear", "MinimumJerk",
-    "Piecewise", "Step", "Diagonal", "signal_eval",
+    "Piecewise", "Step", "Diagonal", "SignalArrays", "signal_eval",
 ]
 
 
@@ -50,8 +50,23 @@ def compiled_signal_eval():
 
 
 def signal_eval(t, breaks, origins, poly, sins, val, d1, d2):
-    """Evaluate a signal's arrays at ``t`` into ``val``, ``d1``, ``d2`` (compiled)."""
+    """Evaluate a signal's arrays (:meth:`Signal.arrays`, a :class:`SignalArrays`) at ``t``
+    into ``val``, ``d1``, ``d2`` (compiled)."""
     compiled_signal_eval()(t, breaks, origins, poly, sins, val, d1, d2)
+
+
+class SignalArrays(NamedTuple):
+    """The arrays of a :class:`Signal` as the compiled evaluator
+    (:func:`tvic._signal_kernel.signal_eval`) takes them: ``breaks``, ``origins`` and
+    ``poly`` as in :class:`Signal`; ``sins`` shape (n_seg, n_ch, n_sin, 5), each sinusoid's
+    ``(amplitude, omega [rad/s], phase [rad], cos(phase), sin(phase))``, so that the
+    sinusoids of one frequency share one sine and cosine of ``omega t`` (rotated by their
+    phases)."""
+
+    breaks: np.ndarray
+    origins: np.ndarray
+    poly: np.ndarray
+    sins: np.ndarray
 
 
 @dataclass(frozen=True, eq=False)
@@ -82,16 +97,25 @@ class Signal:
     def n_channels(self) -> int:
         return int(self.poly.shape[1])
 
-    def arrays(self):
-        """The four arrays in the order the compiled evaluator takes them."""
-        return (self.breaks, self.origins, self.poly, self.sins)
+    def arrays(self) -> SignalArrays:
+        """The four arrays in the order the compiled evaluator takes them (its ``sins``
+        with the cosine and sine of each phase appended: :class:`SignalArrays`)."""
+        return self._arrays
+
+    @cached_property
+    def _arrays(self) -> SignalArrays:
+        S = self.sins
+        rot = np.zeros(S.shape[:3] + (5,))
+        rot[..., :3] = S
+        rot[..., 3] = np.cos(S[..., 2])
+        rot[..., 4] = np.sin(S[..., 2])
+        return SignalArrays(self.breaks, self.origins, self.poly, rot)
 
     def evaluate(self, t: float):
         """Value, first and second time derivative at ``t``, each of ``self.shape``."""
         n = self.poly.shape[1]
         v, d1, d2 = np.empty(n), np.empty(n), np.empty(n)
-        (_EVAL or compiled_signal_eval())(float(t), self.breaks, self.origins, self.poly,
-                                          self.sins, v, d1, d2)
+        (_EVAL or compiled_signal_eval())(float(t), *self.arrays(), v, d1, d2)
         if len(self.shape) == 1:
             return v, d1, d2
         return v.reshape(self.shape), d1.reshape(self.shape), d2.reshape(self.shape)
@@ -181,8 +205,7 @@ class Profile:
         sig = self.signal
         nch = sig.n_channels
         vals = np.empty((ts.size, nch))
-        signal_eval_grid(ts, sig.breaks, sig.origins, sig.poly, sig.sins, vals, np.empty(nch),
-                         np.empty(nch))
+        signal_eval_grid(ts, *sig.arrays(), vals, np.empty(nch), np.empty(nch))
         return vals.reshape((ts.size,) + tuple(self.shape))
 
 

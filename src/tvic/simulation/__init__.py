@@ -40,7 +40,7 @@ from ..controllers import Controller, ImpedanceTask, ReferenceRecord, check_spd_
 from ..controllers.base import STATUS_MESSAGES
 from ..errors import ValidationError
 from ..models.base import ManipulatorModel
-from ..profiles import Constant, Profile, as_profile
+from ..profiles import Constant, Profile, SignalArrays, as_profile
 from . import engine as E
 from .chain import Chain, counters_dict
 from .effects import PlantEffects
@@ -586,12 +586,41 @@ FIRST_CHUNK = 2048
 _TOKENS: dict = {}
 
 
-def _tokens(P, Cm, ctl, ga, S, O, share):
+#: Signals of at most this many segments get fixed-shape views in a specialised loop (their
+#: loops over segments, channels and sinusoids then unroll); longer ones (a CSV profile)
+#: stay of run-time shape, so that their length does not make a configuration of its own.
+MAX_FIXED_SEGMENTS = 16
+
+
+def _task_token(T):
+    """The :class:`View` token of the task's signals (:class:`TaskRec`): a fixed shape for
+    each signal of at most :data:`MAX_FIXED_SEGMENTS` segments."""
+    toks = tuple(_static.view_any(v) if isinstance(v, SignalArrays)
+                 and v.origins.shape[0] <= MAX_FIXED_SEGMENTS else None for v in T)
+    return toks if any(t is not None for t in toks) else None
+
+
+def _log_token(L):
+    """The :class:`View` token of the log record: fixed shapes for the row offsets, the
+    window sums (their number of windows, and of breakpoints up to
+    :data:`MAX_FIXED_SEGMENTS`) and, for a ring log, its one row; a full log's rows stay of
+    run-time shape (the horizon is not part of a configuration)."""
+    W = L.W
+    tW = _static.view_any(W._replace(bps=W.bps if W.bps.size <= MAX_FIXED_SEGMENTS
+                                     else None))
+    return tuple(L._replace(rows=_static.view_any(L.rows) if L.ring else None,
+                            off=_static.view_any(L.off), every=None, sched=None, ring=None,
+                            fold=None, W=tW))
+
+
+def _tokens(P, Cm, ctl, ga, S, O, share, T, L):
     """The tokens of :func:`_specialised`. They depend on the shapes only, which the
-    compiled model, controller and sizes fix: memoised on those (a run's own arrays are
-    new, their shapes are not)."""
+    compiled model, controller, sizes and the task's signals' structure (segments,
+    polynomial degree, sinusoids) fix: memoised on those (a run's own arrays are new,
+    their shapes are not)."""
     key = (type(P.data), type(ctl.consts), S.q.shape[0], S.x.shape[0], P.rho.shape[0],
-           share, _shapes(P), _shapes(Cm), _shapes(ctl))
+           share, _shapes(P), _shapes(Cm), _shapes(ctl), _shapes(T), _shapes(L.off),
+           _shapes(L.W), L.rows.shape[1] if L.ring else None)
     tok = _TOKENS.get(key)
     if tok is not None:
         return tok
@@ -602,7 +631,9 @@ def _tokens(P, Cm, ctl, ga, S, O, share):
             _static.token(ctl, stack=("work",), skip=("tk_step", "tk_diag")),
             _static.token(ga),
             _static.token(S, stack=S._fields),
-            _static.token(O)),
+            _static.token(O),
+            _task_token(T),
+            _log_token(L)),
            head + (view(S.A),),
            head + (view(S.Mp), view(P.rho), view(S.diag)))
     if len(_TOKENS) > 256:
@@ -627,7 +658,7 @@ def _specialised(P, Cm, ctl, T, ga, S, cc, L, O):
     shapes. Returns ``(P, Cm, ctl, T, cc, L, O, tok, share)``."""
     sp = _static.specialise_static
     share = Cm.work is P.work
-    tok, tk_step, tk_diag = _tokens(P, Cm, ctl, ga, S, O, share)
+    tok, tk_step, tk_diag = _tokens(P, Cm, ctl, ga, S, O, share, T, L)
     # the controller's step and diagnostics see their arguments' shapes as constants
     ctl = ctl._replace(tk_step=tk_step, tk_diag=tk_diag)
     return (sp(P), sp(Cm), sp(ctl), sp(T), sp(cc), sp(L), sp(O), tok,

@@ -218,11 +218,12 @@ def _log(P, Cm, ctl, g, S, L, row, q, dq, x):
 @njit_nogil
 def run_static(P, Cm, ctl, T, ga, gb, S, cc, cs, L, O, k0, k1, tok, share):
     """:func:`run` specialised for one configuration (:mod:`tvic._static`): the records'
-    static fields are encoded as types, ``tok = (tP, tCm, tctl, tg, tS, tO)`` moves the
-    plant's, the controller model's and the controller's scratch and the engine state
-    ``S`` onto the stack and gives the constants fixed-shape views; ``share`` (a static
-    flag) makes the controller's model use the plant's stacked scratch (the one model
-    scratch of :meth:`tvic.simulation.ClosedLoop.workspace`). The same loop body runs;
+    static fields are encoded as types, ``tok = (tP, tCm, tctl, tg, tS, tO, tT, tL)``
+    moves the plant's, the controller model's and the controller's scratch and the engine
+    state ``S`` onto the stack and gives fixed-shape views to the constants, the task's
+    signals, the log's offsets and window sums; ``share`` (a static flag) makes the
+    controller's model use the plant's stacked scratch (the one model scratch of
+    :meth:`tvic.simulation.ClosedLoop.workspace`). The same loop body runs;
     the stack arrays are copied back on return, so a run can continue in the next chunk
     through either entry."""
     P2 = on_entry(P, tok[0])
@@ -234,7 +235,9 @@ def run_static(P, Cm, ctl, T, ga, gb, S, cc, cs, L, O, k0, k1, tok, share):
     gb2 = on_entry(gb, tok[3])
     S2 = on_entry(S, tok[4])
     O2 = on_entry(O, tok[5])
-    st = _run_body(P2, Cm2, ctl2, T, ga2, gb2, S2, cc, cs, L, O2, k0, k1)
+    T2 = on_entry(T, tok[6])
+    L2 = on_entry(L, tok[7])
+    st = _run_body(P2, Cm2, ctl2, T2, ga2, gb2, S2, cc, cs, L2, O2, k0, k1)
     on_exit(P, P2, tok[0])
     if not static(share):
         on_exit(Cm, Cm2, tok[1])
