@@ -373,8 +373,11 @@ def simulate(plant: ManipulatorModel, controller: Controller, task: ImpedanceTas
         ``benchmarks/bench_paper2r.py``), at the price of one compilation per configuration
         (about a minute here, cached on disk) instead of one per (controller type, model
         family). A configuration is the sizes, the options in use (control mode, chain
-        elements, controller options, task damping, parameter schedule, plant effects) and
-        the types; the values (gains, profiles, horizon, seeds) are free. Worth it for many
+        elements, controller options, task damping, parameter schedule, plant effects), the
+        types, the structure of the task's signals of at most :data:`MAX_FIXED_SEGMENTS`
+        segments (segments, polynomial degree, sinusoids) and the number of ``windows``
+        and breakpoints; the values (gains, the profiles' numbers, horizon, seeds) are
+        free. Worth it for many
         runs of one configuration (sweeps, Monte Carlo, a benchmark); ignored by
         ``method="scipy"``.
 
