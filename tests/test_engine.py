@@ -205,6 +205,31 @@ def test_log_every_keeps_exactly_every_kth_sample():
         np.testing.assert_array_equal(thin.signals[k], full.signals[k][::7])
 
 
+def test_first_chunk_is_a_tenth_of_a_second_at_the_last_measured_speed():
+    """A configuration's first run starts with FIRST_CHUNK steps; later runs with
+    CHUNK_SECONDS at the speed its last chunk measured (one compiled call for a short run)."""
+    import tvic.simulation as SIM
+
+    seen = []
+    SC.run(SC.mrac(), horizon=5.0, progress=lambda k, n: seen.append(k))
+    assert seen[:2] == [0, SIM.FIRST_CHUNK] and seen[-1] == 5000
+    assert len(SIM._RATES) == 1 and all(r > 0 for r in SIM._RATES.values())
+    for key in SIM._RATES:  # as if this configuration ran at 10,000 steps/s ...
+        SIM._RATES[key] = 10_000.0
+    seen.clear()
+    SC.run(SC.mrac(), horizon=5.0, progress=lambda k, n: seen.append(k))
+    assert seen[:2] == [0, 1000]  # ... 0.1 s of it
+    for key in SIM._RATES:  # ... or at a million: the 5000 steps are one chunk
+        SIM._RATES[key] = 1e6
+    seen.clear()
+    r = SC.run(SC.mrac(), horizon=5.0, progress=lambda k, n: seen.append(k))
+    assert seen == [0, 5000] and r.ok
+    # another configuration (sampled control) has no measured speed yet
+    seen.clear()
+    SC.run(SC.mrac(), horizon=5.0, control="sampled", progress=lambda k, n: seen.append(k))
+    assert seen[:2] == [0, SIM.FIRST_CHUNK]
+
+
 def test_keyboard_interrupt_keeps_the_computed_part():
     calls = []
 

@@ -584,7 +584,27 @@ def _log_rows(n_rows: int, width: int) -> np.ndarray:
 
 
 #: Steps of a run's first chunk (later chunks last about 0.1 s each).
+#: First chunk [steps] of a run of a configuration whose speed is not known yet.
 FIRST_CHUNK = 2048
+#: The driver's chunks last about this long [s], so that signal handlers, progress bars
+#: and a sweep's stop request are served between them.
+CHUNK_SECONDS = 0.1
+#: The speed [steps/s] measured on the last chunk of the last run of each configuration
+#: (:func:`_rate_key`): the next run's first chunk is :data:`CHUNK_SECONDS` of it, so that a
+#: short run (a sweep's) is one compiled call and a long one is still cut every 0.1 s.
+_RATES: dict = {}
+
+
+def _rate_key(cl, O, specialize, keep_signals, log_every):
+    """What a run's speed mostly depends on: the plant's and the controller's types, the
+    sizes, the control mode, the chain's elements, the loop and the log."""
+    return (type(cl.plant), cl.n, type(cl.controller), cl.p, bool(O.sampled),
+            tuple(e.kind for e in cl.chain.elements), bool(specialize), bool(keep_signals),
+            log_every == 1)
+
+
+def _clamp_chunk(steps: float) -> int:
+    return int(min(max(steps, 256), 1 << 22))
 
 _TOKENS: dict = {}
 
@@ -688,7 +708,9 @@ def _run_rk4(cl: ClosedLoop, q0, dq0, x0, O, layout, log_every, meta, progress, 
     else:
         def step(k, k1):
             return E.run(P, Cm, ctl, cl.T, ga, gb, S, cl.chain_consts, cs, L, O, k, k1)
-    k, chunk = 0, FIRST_CHUNK
+    rkey = _rate_key(cl, O, specialize, keep_signals, log_every)
+    rate = _RATES.get(rkey)
+    k, chunk = 0, FIRST_CHUNK if rate is None else _clamp_chunk(rate * CHUNK_SECONDS)
     status = E.OK
     interrupted = False
     if progress is not None:
@@ -701,11 +723,13 @@ def _run_rk4(cl: ClosedLoop, q0, dq0, x0, O, layout, log_every, meta, progress, 
             el = time.perf_counter() - t0
             if status != E.OK:
                 break
+            if k1 - k >= 256 and el > 0.0:
+                _RATES[rkey] = (k1 - k) / el
             k = k1
             if progress is not None:
                 progress(min(k, O.n_steps), O.n_steps)
-            # chunks of about 0.1 s, so that signals and progress bars are served
-            chunk = int(min(max(chunk * 0.1 / max(el, 1e-6), 256), 1 << 22))
+            # chunks of about CHUNK_SECONDS, so that signals and progress bars are served
+            chunk = _clamp_chunk(chunk * CHUNK_SECONDS / max(el, 1e-6))
     except KeyboardInterrupt:
         interrupted = True
     n_kept = int(S.n_rows[0])
