@@ -69,8 +69,8 @@ def fold_sample(W, k, e, tau, te, V, kd):
     sums of ``W``; samples come in order. The engine calls it for each row it logs
     (:func:`tvic.simulation.engine.run` with a log that folds), :func:`_fold` for each row
     of a block: one implementation, the same numbers bit for bit."""
-    n = e.shape[0]
     F, B, prev, prev_te, bps = W.F, W.B, W.prev, W.prev_te, W.bps
+    n = prev_te.shape[0]  # a compile-time constant in a specialised loop (e's is not)
     t = k * W.h
     quiet = prev[2] > 0.0
     if quiet:
