@@ -244,7 +244,10 @@ def test_metrics_by_hand_on_the_logged_signals():
 
 # --- ledger and resume -----------------------------------------------------------------
 
-def test_interrupted_sweep_resumes_to_the_ledger_of_an_uninterrupted_one(tmp_path):
+def test_interrupted_sweep_resumes_to_the_ledger_of_an_uninterrupted_one(tmp_path,
+                                                                         monkeypatch):
+    import tvic.sweep.batch as B
+
     s = spec_of(small(gammas=(0.01, 0.02, 0.04), Gammas=(10.0, 40.0, 80.0)))
     full = run_sweep(s, tmp_path / "full", workers=2)
     assert full.status == "ok" and full.written == 9
@@ -255,11 +258,27 @@ def test_interrupted_sweep_resumes_to_the_ledger_of_an_uninterrupted_one(tmp_pat
         if len(seen) == 3:
             raise KeyboardInterrupt
 
-    part = run_sweep(s, tmp_path / "res", workers=2, progress=ctrl_c)
+    # the runs after the first four wait for the stop (a 0.3 s run takes about a
+    # millisecond: without this the workers could finish all nine before the Ctrl-C);
+    # then they start, and are interrupted at their first progress call
+    stop, started, lock = threading.Event(), [0], threading.Lock()
+    run_one = B.run_one
+
+    def held(run, base_dir, stop_=None):
+        with lock:
+            started[0] += 1
+            late = started[0] > 4
+        if late:
+            assert stop.wait(60)
+        return run_one(run, base_dir, stop_)
+
+    monkeypatch.setattr(B, "run_one", held)
+    part = run_sweep(s, tmp_path / "res", workers=2, progress=ctrl_c, stop=stop)
+    monkeypatch.setattr(B, "run_one", run_one)
     assert part.status == "interrupted"
     with Ledger(tmp_path / "res") as led:
         st1 = led.status()
-        assert 3 <= st1["finished"] < 9 and st1["missing"] == 9 - st1["finished"]
+        assert 3 <= st1["finished"] <= 4 and st1["missing"] == 9 - st1["finished"]
         assert set(seen) <= led.done_keys()
     again = run_sweep(s, tmp_path / "res", workers=2)
     assert again.status == "ok" and again.skipped == st1["finished"]
