@@ -7,6 +7,7 @@ the rows: it is the exact grid ``t_k = k * dt * log_every``.
 """
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -57,7 +58,7 @@ class LogLayout:
         c = 0
         for f in FIELDS[1:]:
             shape = tuple({"n": n, "p": p}[s] for s in f.shape)
-            size = int(np.prod(shape)) if shape else 1
+            size = math.prod(shape)
             self.offsets[f.name] = (c, size, shape)
             c += size
         self.width = c
