@@ -377,9 +377,8 @@ def simulate(plant: ManipulatorModel, controller: Controller, task: ImpedanceTas
         types, the structure of the task's signals of at most :data:`MAX_FIXED_SEGMENTS`
         segments (segments, polynomial degree, sinusoids) and the number of ``windows``
         and breakpoints; the values (gains, the profiles' numbers, horizon, seeds) are
-        free. Worth it for many
-        runs of one configuration (sweeps, Monte Carlo, a benchmark); ignored by
-        ``method="scipy"``.
+        free. Worth it for many runs of one configuration (sweeps, Monte Carlo, a
+        benchmark); ignored by ``method="scipy"``.
 
     Returns
     -------
@@ -583,7 +582,6 @@ def _log_rows(n_rows: int, width: int) -> np.ndarray:
         return a
 
 
-#: Steps of a run's first chunk (later chunks last about 0.1 s each).
 #: First chunk [steps] of a run of a configuration whose speed is not known yet.
 FIRST_CHUNK = 2048
 #: The driver's chunks last about this long [s], so that signal handlers, progress bars
@@ -605,6 +603,7 @@ def _rate_key(cl, O, specialize, keep_signals, log_every):
 
 def _clamp_chunk(steps: float) -> int:
     return int(min(max(steps, 256), 1 << 22))
+
 
 _TOKENS: dict = {}
 
