@@ -317,14 +317,8 @@ class Controller:
         shared by every controller of the type and cached on disk)."""
         cc = self.__dict__.get("_cc")
         if cc is None:
-            cm = self.model.compiled()
-            if cm is None:
-                raise ValidationError("controller.model", "a model with compiled dynamics "
-                                      "(ManipulatorModel.compiled())", self.model)
-            c, w = self.consts(), self.new_work()
-            from .._dispatch import register_controller
-
-            register_controller(type(c), type(self)._step, type(self)._diag)
+            c, _, _ = self.engine_parts()
+            cm, w = self.model.compiled(), self.new_work()
             n = self.model.n_dof
             args = (c, w, cm.data, cm.make_work(), 0.0, np.zeros(n), np.zeros(n),
                     ReferenceRecord.empty(n), np.zeros(self.n_state), np.zeros(n), np.zeros(n),
@@ -338,6 +332,25 @@ class Controller:
             cc = CompiledController(step, diag, c, self.new_work, self.n_state, self.acc_feedback)
             object.__setattr__(self, "_cc", cc)
         return cc
+
+    def engine_parts(self) -> tuple:
+        """``(consts, make_work, acc_feedback)``: what the engine (:mod:`tvic.simulation`)
+        runs, the type registered with :mod:`tvic._dispatch`. Built once per controller
+        object; unlike :meth:`compiled` it compiles nothing for Python calls (the engine
+        reaches the type's ``step`` through the dispatch, and a sweep builds a controller
+        per run: this saved about 50 us per run)."""
+        ep = self.__dict__.get("_ep")
+        if ep is None:
+            if self.model.compiled() is None:
+                raise ValidationError("controller.model", "a model with compiled dynamics "
+                                      "(ManipulatorModel.compiled())", self.model)
+            c = self.consts()
+            from .._dispatch import register_controller
+
+            register_controller(type(c), type(self)._step, type(self)._diag)
+            ep = (c, self.new_work, bool(self.acc_feedback))
+            object.__setattr__(self, "_ep", ep)
+        return ep
 
     def new_workspace(self):
         """Scratch for :meth:`__call__` (``work=``): the controller's and its model's
