@@ -230,6 +230,29 @@ def test_first_chunk_is_a_tenth_of_a_second_at_the_last_measured_speed():
     assert seen[:2] == [0, SIM.FIRST_CHUNK]
 
 
+def test_runs_share_the_constant_parts_of_absent_options_and_never_write_them():
+    """Without task damping, parameter schedule or plant effects, every run reads the same
+    memoised constant arrays (zeros for D and the effects, the plant's own rho for the
+    schedule). A run that wrote one would change the next run's plant: after runs of two
+    plants they still hold exactly what a fresh Constant profile gives."""
+    import tvic.simulation as SIM
+
+    heavy = Planar2R(m1=3.0, m2=2.5)
+    for plant in (PLANT, heavy, PLANT):
+        assert simulate(plant, MRAC.paper(plant), SC.task, SC.load, horizon=2.0).ok
+    assert {k[1] for k in SIM._CONSTANT_ARRAYS} >= {np.zeros((2, 2)).tobytes(),
+                                                   PLANT.parameters().tobytes(),
+                                                   heavy.parameters().tobytes()}
+    for (shape, raw), arrays in SIM._CONSTANT_ARRAYS.items():
+        value = np.frombuffer(raw).reshape(shape)
+        for got, want in zip(arrays, Constant(value.copy()).signal.arrays()):
+            np.testing.assert_array_equal(got, want)
+    fc, fv, _, has_fric, dist, has_dist = SIM._NO_EFFECTS[2]
+    assert not has_fric and not has_dist and not fc.any() and not fv.any()
+    for got, want in zip(dist, Constant(np.zeros(2)).signal.arrays()):
+        np.testing.assert_array_equal(got, want)
+
+
 def test_keyboard_interrupt_keeps_the_computed_part():
     calls = []
 

@@ -239,14 +239,43 @@ def _writable(rec):
     array replaced by a writable copy. A read-only array is another numba type, for which
     the whole loop would be compiled again (a minute on 2 cores): a user's array or a
     broadcast view must not decide that."""
-    if isinstance(rec, np.ndarray):
+    if type(rec) is np.ndarray:
         return rec if rec.flags.writeable else rec.copy()
     if isinstance(rec, tuple):
-        vals = [_writable(v) for v in rec]
-        if all(a is b for a, b in zip(vals, rec)):
+        vals = None
+        for i, v in enumerate(rec):
+            w = _writable(v) if isinstance(v, (np.ndarray, tuple)) else v
+            if w is not v:
+                if vals is None:
+                    vals = list(rec)
+                vals[i] = w
+        if vals is None:
             return rec
         return type(rec)(*vals) if hasattr(rec, "_fields") else tuple(vals)
+    if isinstance(rec, np.ndarray):  # a subclass
+        return rec if rec.flags.writeable else rec.copy()
     return rec
+
+
+#: Signal arrays of the constant profiles a run uses when the task has no damping or the
+#: plant no parameter schedule, by value (read-only constants of the loop, so shared).
+_CONSTANT_ARRAYS: dict = {}
+
+
+def _constant_arrays(value: np.ndarray) -> SignalArrays:
+    """``Constant(value).signal.arrays()``, memoised on ``value`` (about 20 us each)."""
+    key = (value.shape, value.tobytes())
+    a = _CONSTANT_ARRAYS.get(key)
+    if a is None:
+        if len(_CONSTANT_ARRAYS) > 64:
+            _CONSTANT_ARRAYS.clear()
+        a = _CONSTANT_ARRAYS[key] = Constant(value.copy()).signal.arrays()
+    return a
+
+
+#: The plant record's effect fields of a plant without friction or disturbance, per joint
+#: count (:meth:`PlantEffects.arrays`, about 40 us to build).
+_NO_EFFECTS: dict = {}
 
 
 class ClosedLoop:
@@ -255,7 +284,13 @@ class ClosedLoop:
 
     def __init__(self, plant, controller, task, load, chain, plant_params, period, effects=None):
         n, p_plant = plant.n_dof, plant.n_params
-        self.effects = (PlantEffects() if effects is None else effects).arrays(n)
+        if effects is None:  # constants the engine only reads: shared by such runs
+            fx = _NO_EFFECTS.get(n)
+            if fx is None:
+                fx = _NO_EFFECTS[n] = PlantEffects().arrays(n)
+            self.effects = fx
+        else:
+            self.effects = effects.arrays(n)
         self.plant, self.controller, self.task, self.load, self.chain = (plant, controller, task,
                                                                           load, chain)
         self.n, self.p_plant, self.p = n, p_plant, controller.n_state
@@ -264,16 +299,17 @@ class ClosedLoop:
             raise ValidationError("plant", "a model with compiled dynamics "
                                   "(ManipulatorModel.compiled())", plant)
         self._pc = pc
-        self._cc = controller.compiled()
+        self._cc = controller.engine_parts()
         self._cm = controller.model.compiled()
-        D = task.damping.signal if task.damping is not None else Constant(np.zeros((n, n))).signal
-        sched = plant_params.signal if plant_params is not None else \
-            Constant(plant.parameters()).signal
-        self.T = _writable(TaskRec(task.trajectory.signal.arrays(),
-                                   task.stiffness.signal.arrays(), D.arrays(),
-                                   task.damping is not None, load.signal.arrays(),
-                                   sched.arrays(), plant_params is not None))
         self.rho_p = np.array(plant.parameters(), dtype=float)
+        D = task.damping.signal.arrays() if task.damping is not None else \
+            _constant_arrays(np.zeros((n, n)))
+        sched = plant_params.signal.arrays() if plant_params is not None else \
+            _constant_arrays(self.rho_p)
+        self.T = _writable(TaskRec(task.trajectory.signal.arrays(),
+                                   task.stiffness.signal.arrays(), D,
+                                   task.damping is not None, load.signal.arrays(),
+                                   sched, plant_params is not None))
         self.period = period
         self.chain_consts = _writable(chain.consts(n, period))
 
@@ -285,7 +321,8 @@ class ClosedLoop:
         # one model scratch when plant and controller share the compiled model (its caches,
         # such as the 2R's trigonometry at the current q, then serve both)
         Cm = _writable(ModelRec(cm.data, P.work if cm is pc else cm.make_work()))
-        ctl = _writable(CtlRec(cc.consts, cc.make_work(), bool(cc.acc_feedback)))
+        consts, make_work, acc = cc
+        ctl = _writable(CtlRec(consts, make_work(), acc))
         ga, gb = _slot(self.n, self.p_plant, self.rho_p), _slot(self.n, self.p_plant, self.rho_p)
         S = _state(self.n, self.p, q0, dq0, x0)
         return P, Cm, ctl, ga, gb, S, self.chain.new_state(self.n)
@@ -669,7 +706,8 @@ def _shapes(rec):
     if isinstance(rec, np.ndarray):
         return rec.shape, rec.dtype.char, rec.flags.c_contiguous
     if isinstance(rec, tuple):
-        return tuple(_shapes(v) for v in rec)
+        return tuple([_shapes(v) if isinstance(v, (np.ndarray, tuple)) else None
+                      for v in rec])
     return None
 
 
