@@ -105,16 +105,35 @@ def _encode(name, value):
                     f"of them, got {value!r}")
 
 
+_STATIC_PLANS: dict = {}
+
+
 def specialise_static(rec):
     """``rec`` (nested named tuples) with every field its class lists in ``STATIC``
     replaced by its encoded form (:func:`static`). Other fields are kept as they are;
-    nested records are specialised in turn."""
-    if isinstance(rec, tuple) and hasattr(rec, "_fields"):
-        names = getattr(type(rec), "STATIC", ())
-        vals = [(_encode(f, v) if f in names else specialise_static(v))
-                for f, v in zip(rec._fields, rec)]
-        return type(rec)(*vals)
-    return rec
+    nested records are specialised in turn (a record with no static field at any depth is
+    returned as it is)."""
+    cls = type(rec)
+    plan = _STATIC_PLANS.get(cls)
+    if plan is None:
+        if not (isinstance(rec, tuple) and hasattr(rec, "_fields")):
+            return rec
+        names = getattr(cls, "STATIC", ())
+        plan = _STATIC_PLANS[cls] = tuple(f in names for f in rec._fields)
+    vals = None
+    for i, (is_static, v) in enumerate(zip(plan, rec)):
+        if is_static:
+            w = _encode(rec._fields[i], v)
+        elif type(v) is not np.ndarray and isinstance(v, tuple) and hasattr(v, "_fields"):
+            w = specialise_static(v)
+            if w is v:
+                continue
+        else:
+            continue
+        if vals is None:
+            vals = list(rec)
+        vals[i] = w
+    return rec if vals is None else cls(*vals)
 
 
 def specialise_static_value(value):

@@ -34,7 +34,6 @@ import numba as nb
 import numpy as np
 
 from .._nb import inline_kernel
-from ..metrics import jsonable
 
 __all__ = ["WindowAccumulator", "WinRec", "window_bounds", "fold_row", "fold_sample"]
 
@@ -139,6 +138,11 @@ def _fold(W, row0, e, tau, te, V, kd):
         fold_sample(W, row0 + r, e[r], tau[r], te[r], V[r], kd[r])
 
 
+def _finite(values: list) -> list:
+    """JSON-ready numbers: non-finite ones as None."""
+    return [v if math.isfinite(v) else None for v in values]
+
+
 class WindowAccumulator:
     """Running window metrics of one run (see the module docstring).
 
@@ -204,21 +208,26 @@ class WindowAccumulator:
         """``{window name: metrics}``, the dicts of :func:`tvic.metrics.window_metrics`
         (JSON-ready: lists per joint, non-finite values as None)."""
         F, B = self.F, self.B
+        cnt = B[0]
+        # every window at once (the same operations per element as one window at a time)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            c = np.where(cnt > 0, cnt, np.nan)[:, None]
+            cols = [np.sqrt(F[0] / c), np.where(F[5] > 0, np.nan, F[1]), np.sqrt(F[2] / c),
+                    F[3] / c, np.where(F[6] > 0, np.nan, F[4])]
+        rows = [[_finite(r) for r in a.tolist()] for a in cols]
+        kd = _finite(np.where(B[2] > 0, B[1], np.nan).tolist())
+        vr = _finite(np.where(B[4] > 0, B[3], np.nan).tolist())
         out = {}
         for w, name in enumerate(self.names):
-            cnt = int(B[0, w])
-            if cnt == 0:
+            n_samples = int(cnt[w])
+            if n_samples == 0:
                 nan = [None] * F.shape[2]
                 out[name] = {"n_samples": 0, "rmse_e": nan, "peak_e": nan, "rmse_tau": nan,
                              "mean_tau": nan, "peak_tau": nan, "min_kd_eig": None,
                              "max_V_rise": None}
                 continue
-            peak_e = np.where(F[5, w] > 0, np.nan, F[1, w])
-            peak_t = np.where(F[6, w] > 0, np.nan, F[4, w])
             out[name] = {
-                "n_samples": cnt, "rmse_e": jsonable(np.sqrt(F[0, w] / cnt)),
-                "peak_e": jsonable(peak_e), "rmse_tau": jsonable(np.sqrt(F[2, w] / cnt)),
-                "mean_tau": jsonable(F[3, w] / cnt), "peak_tau": jsonable(peak_t),
-                "min_kd_eig": jsonable(float(B[1, w]) if B[2, w] > 0 else math.nan),
-                "max_V_rise": jsonable(float(B[3, w]) if B[4, w] > 0 else math.nan)}
+                "n_samples": n_samples, "rmse_e": rows[0][w], "peak_e": rows[1][w],
+                "rmse_tau": rows[2][w], "mean_tau": rows[3][w], "peak_tau": rows[4][w],
+                "min_kd_eig": kd[w], "max_V_rise": vr[w]}
         return out
