@@ -468,6 +468,33 @@ def test_batches_run_with_one_blas_thread_and_restore_it():
     assert after == before
 
 
+def test_validation_builds_the_runs_with_one_blas_thread_and_restores_it(monkeypatch):
+    """Validating the Panda sweep with OpenBLAS's threads left its worker spinning for
+    about 0.1 s after the last call, on the cores the sweep's first runs then needed."""
+    import tvic.scenario as SCN
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    def blas():
+        return sorted(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
+
+    during = []
+    parse = SCN.parse_scenario
+
+    def recording(*a, **k):
+        during.append(blas())
+        return parse(*a, **k)
+
+    monkeypatch.setattr(SCN, "parse_scenario", recording)
+    with threadpool_limits(limits=2, user_api="blas"):
+        before = blas()
+        s = spec_of(small(gammas=(0.04,), Gammas=(10.0, 80.0)))
+        after = blas()
+    assert s.n_runs == 2 and len(during) >= 2
+    assert before and all(n == 2 for n in before)
+    assert all(d == [1] * len(before) for d in during[-2:])  # the two runs' builds
+    assert after == before
+
+
 def test_runs_use_the_scenarios_built_when_the_sweep_was_validated():
     import tvic.sweep.spec as SP
 

@@ -13,6 +13,7 @@ the signals of the kept runs.
 """
 from __future__ import annotations
 
+import contextlib
 import copy
 import os
 import queue
@@ -26,7 +27,7 @@ import numpy as np
 
 from ..metrics import jsonable
 
-__all__ = ["RunRecord", "run_one", "run_batch"]
+__all__ = ["RunRecord", "run_one", "run_batch", "one_blas_thread"]
 
 
 @dataclass
@@ -148,10 +149,25 @@ def run_batch(runs, base_dir, threads: int = 1, stop: threading.Event | None = N
     threads need (the Panda sweep on 2 threads: 1.4x the serial rate with them, 1.85x
     without).
     """
+    with one_blas_thread():
+        return _run_batch(runs, base_dir, threads, stop, on_record)
+
+
+@contextlib.contextmanager
+def one_blas_thread():
+    """The BLAS libraries limited to one thread inside the block (``threadpoolctl``; the
+    previous limits are restored on exit).
+
+    A sweep's BLAS calls are all small (the scenarios' checks while a sweep is validated,
+    the runs' Cholesky and eigenvalue checks). With more threads, OpenBLAS hands them to its
+    worker threads, which then spin for about 0.1 s after each call: after validating the
+    Panda sweep of ``benchmarks/bench_sweep.py``, its worker burned 90-110 ms of CPU in the
+    next 0.3 s, and the sweep's first runs lost 20-50 ms each waiting for a core.
+    """
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1, user_api="blas"):
-        return _run_batch(runs, base_dir, threads, stop, on_record)
+        yield
 
 
 def _run_batch(runs, base_dir, threads, stop, on_record):

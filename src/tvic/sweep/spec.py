@@ -625,6 +625,13 @@ def _remember(key: str, base_dir, sc) -> None:
 def _resolve(runs, base_dir, parse_scenario, problems):
     """Every run's scenario validated; its key from the resolved scenario. Runs whose
     scenario differs only in keys the loader ignores get the same key (counted once)."""
+    from .batch import one_blas_thread
+
+    with one_blas_thread():
+        return _resolve_all(runs, base_dir, parse_scenario, problems)
+
+
+def _resolve_all(runs, base_dir, parse_scenario, problems):
     out = []
     for r in runs:
         try:
