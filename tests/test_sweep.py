@@ -308,6 +308,32 @@ def test_stop_event_interrupts_running_runs_and_loses_no_finished_one(tmp_path):
                                                              for r in rows)
 
 
+def test_workers_commit_their_own_runs_before_the_caller_hears_of_them(tmp_path, monkeypatch):
+    """Each row is written by the worker thread that ran it, and is in the database (seen
+    through a second connection) when the progress callback hears of the run."""
+    import tvic.sweep.ledger as LG
+
+    writers = []
+    write = LG.Ledger.write
+
+    def recording(self, rec):
+        writers.append(threading.current_thread().name)
+        return write(self, rec)
+
+    monkeypatch.setattr(LG.Ledger, "write", recording)
+    seen = []
+    s = spec_of(small())
+
+    def progress(done, total, rec):
+        with Ledger(tmp_path, create=False) as other:
+            seen.append((done, rec.key in other.done_keys()))
+
+    res = run_sweep(s, tmp_path, workers=2, progress=progress)
+    assert res.status == "ok" and res.written == s.n_runs == 4
+    assert len(writers) == 4 and all(w.startswith("sweep-") for w in writers)
+    assert sorted(d for d, _ in seen) == [1, 2, 3, 4] and all(ok for _, ok in seen)
+
+
 def test_export_csv_and_parquet(tmp_path):
     s = spec_of(small(gammas=(0.04,), Gammas=(10.0, 80.0), keep={"runs": [1]}))
     run_sweep(s, tmp_path, workers=1)

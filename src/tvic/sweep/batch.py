@@ -135,13 +135,20 @@ def run_one(run, base_dir, stop: threading.Event | None = None) -> RunRecord:
 
 
 def run_batch(runs, base_dir, threads: int = 1, stop: threading.Event | None = None,
-              on_record=None) -> list:
-    """Run ``runs`` on ``threads`` threads; ``on_record(record)`` is called in the calling
-    thread as each run finishes (the ledger's commit). Returns the records in run order.
+              on_record=None, commit=None) -> list:
+    """Run ``runs`` on ``threads`` threads; ``commit(record)``, when given, is called in the
+    thread that ran the record as it finishes (the ledger's write: the workers commit their
+    own runs), then ``on_record(record)`` in the calling thread (counters, a progress bar).
+    Returns the records in run order.
 
     A KeyboardInterrupt in the calling thread sets ``stop`` (the running runs stop at their
-    next chunk), waits for the threads and re-raises; the records passed to ``on_record``
-    before it are complete.
+    next chunk), waits for the threads and re-raises; every run that finished before it,
+    or while stopping, has been passed to ``commit`` and to ``on_record``.
+
+    The commit is the workers' because the calling thread's work per run took the GIL at
+    the moments a worker came back from its compiled loop: with the ledger written from the
+    calling thread, a paper-2R run waited about 0.3 ms per 6.6 ms run for the GIL, with no
+    ledger about 0.1 ms.
 
     While it runs, the BLAS libraries use one thread (``threadpoolctl``): the runs' own
     BLAS calls are small (Cholesky and eigenvalue checks of a few matrices), and OpenBLAS's
@@ -150,7 +157,7 @@ def run_batch(runs, base_dir, threads: int = 1, stop: threading.Event | None = N
     without).
     """
     with one_blas_thread():
-        return _run_batch(runs, base_dir, threads, stop, on_record)
+        return _run_batch(runs, base_dir, threads, stop, on_record, commit)
 
 
 @contextlib.contextmanager
@@ -170,7 +177,7 @@ def one_blas_thread():
         yield
 
 
-def _run_batch(runs, base_dir, threads, stop, on_record):
+def _run_batch(runs, base_dir, threads, stop, on_record, commit):
     runs = list(runs)
     base_dir = Path(base_dir)
     stop = stop if stop is not None else threading.Event()
@@ -180,7 +187,10 @@ def _run_batch(runs, base_dir, threads, stop, on_record):
         for r in runs:
             if stop.is_set():
                 break
-            out.append(run_one(r, base_dir, stop))
+            rec = run_one(r, base_dir, stop)
+            if commit is not None:
+                commit(rec)
+            out.append(rec)
         return out
     todo: queue.Queue = queue.Queue()
     for r in runs:
@@ -194,7 +204,10 @@ def _run_batch(runs, base_dir, threads, stop, on_record):
             except queue.Empty:
                 return
             try:
-                done.put(run_one(r, base_dir, stop))
+                rec = run_one(r, base_dir, stop)
+                if commit is not None:
+                    commit(rec)
+                done.put(rec)
             except BaseException as exc:  # noqa: BLE001 - handed to the caller
                 done.put(exc)
 

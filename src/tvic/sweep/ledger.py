@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import sqlite3
+import threading
 import time
 from pathlib import Path
 
@@ -37,7 +38,9 @@ CREATE TABLE IF NOT EXISTS runs (key TEXT PRIMARY KEY, idx INTEGER, point INTEGE
 
 
 class Ledger:
-    """An open sweep ledger (one connection, used from one thread).
+    """An open sweep ledger: one connection, whose :meth:`write` may be called from any
+    thread (the sweep's workers commit their own runs; writes are serialised by a lock);
+    the other methods belong to the thread that opened it.
 
     Parameters
     ----------
@@ -54,7 +57,8 @@ class Ledger:
             raise OutputError("ledger", f"no sweep ledger at {p}")
         p.parent.mkdir(parents=True, exist_ok=True)
         self.path = p
-        self.db = sqlite3.connect(str(p), timeout=30.0)
+        self.db = sqlite3.connect(str(p), timeout=30.0, check_same_thread=False)
+        self._lock = threading.Lock()
         self.db.execute("PRAGMA journal_mode=WAL")
         self.db.execute("PRAGMA synchronous=NORMAL")
         self.db.executescript(_SCHEMA)
@@ -91,13 +95,13 @@ class Ledger:
         """Commit one finished run; False if it was already there (or was interrupted)."""
         if rec.status == "interrupted":
             return False
-        with self.db:
+        row = (rec.key, rec.index, rec.point, rec.draw, rec.controller,
+               json.dumps(rec.params), rec.seed, rec.status, rec.message,
+               json.dumps(rec.metrics), json.dumps(rec.final_rho_hat), rec.wall, rec.worker)
+        with self._lock, self.db:
             cur = self.db.execute(
                 "INSERT OR IGNORE INTO runs VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                (rec.key, rec.index, rec.point, rec.draw, rec.controller,
-                 json.dumps(rec.params), rec.seed, rec.status, rec.message,
-                 json.dumps(rec.metrics), json.dumps(rec.final_rho_hat), rec.wall, rec.worker,
-                 time.time()))
+                row + (time.time(),))
         return cur.rowcount == 1
 
     def rows(self) -> list:

@@ -104,23 +104,37 @@ def run_sweep(spec, folder, *, backend: str = "threads", workers: int = 2,
             if r.key in have or backend != "threads":
                 take_built(r.key, spec.base_dir)
         state = {"written": 0, "done": len(have & {r.key for r in spec.runs}), "steps": 0}
+        written = set()  # indices of the runs this call wrote
 
-        def commit(rec):
+        def store(rec):
+            """Signals and ledger row of a finished run (in the thread that ran it)."""
             if rec.status == "interrupted":
                 return
             _save_signals(folder, rec)
             if led.write(rec):
+                written.add(rec.index)
+
+        def count(rec):
+            """Counters and progress (in this thread)."""
+            if rec.status == "interrupted":
+                return
+            if rec.index in written:
                 state["written"] += 1
                 state["done"] += 1
                 state["steps"] += rec.n_steps
             if progress is not None:
                 progress(state["done"], spec.n_runs, rec)
 
+        def commit(rec):
+            store(rec)
+            count(rec)
+
         status = "ok"
         try:
             if todo:
                 if backend == "threads":
-                    run_batch(todo, spec.base_dir, threads=workers, stop=stop, on_record=commit)
+                    run_batch(todo, spec.base_dir, threads=workers, stop=stop, on_record=count,
+                              commit=store)
                 else:
                     _run_dask(spec, todo, workers, scheduler, commit, stop)
         except KeyboardInterrupt:
