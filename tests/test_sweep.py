@@ -334,6 +334,19 @@ def test_workers_commit_their_own_runs_before_the_caller_hears_of_them(tmp_path,
     assert sorted(d for d, _ in seen) == [1, 2, 3, 4] and all(ok for _, ok in seen)
 
 
+def test_a_ledger_that_cannot_be_written_is_an_output_error_naming_it(tmp_path):
+    """SQLite's failures (here a file that is not a database; a full disk takes the same
+    path) reach the user as an OutputError naming the ledger, not as sqlite3's error."""
+    from tvic.errors import OutputError
+
+    bad = tmp_path / "ledger.sqlite"
+    bad.write_bytes(b"this is not a database " * 200)
+    with pytest.raises(OutputError, match="cannot open the sweep ledger .*ledger.sqlite"):
+        Ledger(tmp_path)
+    with pytest.raises(OutputError, match="ledger"):
+        run_sweep(spec_of(small(gammas=(0.04,), Gammas=(10.0,))), tmp_path, workers=1)
+
+
 def test_export_csv_and_parquet(tmp_path):
     s = spec_of(small(gammas=(0.04,), Gammas=(10.0, 80.0), keep={"runs": [1]}))
     run_sweep(s, tmp_path, workers=1)

@@ -16,6 +16,7 @@ keys that have no row. Interrupted runs are not written (they run again on resum
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import sqlite3
 import threading
@@ -57,12 +58,24 @@ class Ledger:
             raise OutputError("ledger", f"no sweep ledger at {p}")
         p.parent.mkdir(parents=True, exist_ok=True)
         self.path = p
-        self.db = sqlite3.connect(str(p), timeout=30.0, check_same_thread=False)
         self._lock = threading.Lock()
-        self.db.execute("PRAGMA journal_mode=WAL")
-        self.db.execute("PRAGMA synchronous=NORMAL")
-        self.db.executescript(_SCHEMA)
-        self.db.commit()
+        with self._writing("open"):
+            self.db = sqlite3.connect(str(p), timeout=30.0, check_same_thread=False)
+            self.db.execute("PRAGMA journal_mode=WAL")
+            self.db.execute("PRAGMA synchronous=NORMAL")
+            self.db.executescript(_SCHEMA)
+            self.db.commit()
+
+    @contextlib.contextmanager
+    def _writing(self, what: str):
+        """SQLite's failures to write (a full disk, a read-only or corrupt file) as an
+        :class:`OutputError` naming the ledger; what was committed before stays."""
+        try:
+            yield
+        except sqlite3.DatabaseError as exc:
+            raise OutputError("ledger", f"cannot {what} the sweep ledger {self.path}: {exc} "
+                              "(the runs committed before are kept; free space or choose "
+                              "another folder, then run the same command to resume)") from exc
 
     def close(self):
         self.db.close()
@@ -76,7 +89,7 @@ class Ledger:
     # --- plan --------------------------------------------------------------------------
     def plan(self, spec) -> None:
         """Record the sweep's runs and metadata (idempotent)."""
-        with self.db:
+        with self._writing("plan the runs in"), self.db:
             self.db.executemany(
                 "INSERT OR IGNORE INTO plan VALUES (?, ?, ?, ?, ?, ?)",
                 [(r.key, r.index, r.point, r.draw, r.controller, json.dumps(r.params))
@@ -98,7 +111,7 @@ class Ledger:
         row = (rec.key, rec.index, rec.point, rec.draw, rec.controller,
                json.dumps(rec.params), rec.seed, rec.status, rec.message,
                json.dumps(rec.metrics), json.dumps(rec.final_rho_hat), rec.wall, rec.worker)
-        with self._lock, self.db:
+        with self._lock, self._writing("write a run to"), self.db:
             cur = self.db.execute(
                 "INSERT OR IGNORE INTO runs VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 row + (time.time(),))
